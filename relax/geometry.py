@@ -1,0 +1,368 @@
+"""Discrete differential geometry of closed triangle meshes.
+
+Compiled kernels (leading underscore) take raw arrays only:
+``vertices (n, 3) float64`` and ``faces (m, 3) int64``, contiguous.  The public
+functions coerce their inputs and dispatch; they never validate topology (that
+is :class:`relax.mesh.Mesh`'s job).
+
+Conventions
+-----------
+- Corner ``k`` of face ``(i0, i1, i2)`` is vertex ``i_k``; the edge opposite
+  corner ``k`` joins ``i_{k+1}`` and ``i_{k+2}``.
+- ``cot[f, k]`` is the cotangent of the interior angle at corner ``k``.
+- Mean curvature ``H = (k1 + k2) / 2``, positive on a sphere with outward
+  normals.  The discrete mean-curvature vector of Meyer et al. (2003) is
+  ``Y_i = sum_j (cot a_ij + cot b_ij) (x_i - x_j) = 4 A_i H_i n_i``, so
+  ``|H_i| = |Y_i| / (4 A_i)`` with ``A_i`` the mixed Voronoi area; the sign of
+  ``H_i`` is the sign of ``Y_i . N_i`` with ``N_i`` the area-weighted normal.
+- Gaussian curvature is the angle deficit ``2 pi - sum(angles)`` per vertex
+  (an integrated quantity; divide by ``A_i`` for a density).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+__all__ = [
+    "face_areas",
+    "face_normals",
+    "cotangents",
+    "mixed_voronoi_areas",
+    "cotan_laplacian",
+    "mean_curvature_vectors",
+    "vertex_normals",
+    "mean_curvature",
+    "integrated_mean_curvature_vertex",
+    "integrated_mean_curvature_edges",
+    "angle_deficit",
+    "surface_area",
+    "enclosed_volume",
+    "buoyancy_integral",
+]
+
+
+# ----------------------------------------------------------------------------
+# kernels
+# ----------------------------------------------------------------------------
+@njit(cache=True)
+def _face_cross(v, f):
+    m = f.shape[0]
+    out = np.empty((m, 3))
+    for t in range(m):
+        a = v[f[t, 0]]
+        b = v[f[t, 1]]
+        c = v[f[t, 2]]
+        ux = b[0] - a[0]; uy = b[1] - a[1]; uz = b[2] - a[2]
+        wx = c[0] - a[0]; wy = c[1] - a[1]; wz = c[2] - a[2]
+        out[t, 0] = uy * wz - uz * wy
+        out[t, 1] = uz * wx - ux * wz
+        out[t, 2] = ux * wy - uy * wx
+    return out
+
+
+@njit(cache=True)
+def _cotangents(v, f):
+    m = f.shape[0]
+    cot = np.empty((m, 3))
+    for t in range(m):
+        for k in range(3):
+            p = v[f[t, k]]
+            q = v[f[t, (k + 1) % 3]]
+            r = v[f[t, (k + 2) % 3]]
+            ux = q[0] - p[0]; uy = q[1] - p[1]; uz = q[2] - p[2]
+            wx = r[0] - p[0]; wy = r[1] - p[1]; wz = r[2] - p[2]
+            dot = ux * wx + uy * wy + uz * wz
+            cx = uy * wz - uz * wy
+            cy = uz * wx - ux * wz
+            cz = ux * wy - uy * wx
+            cot[t, k] = dot / np.sqrt(cx * cx + cy * cy + cz * cz)
+    return cot
+
+
+@njit(cache=True)
+def _mixed_areas(v, f, cot, farea):
+    """Mixed Voronoi areas of Meyer et al. (2003)."""
+    n = v.shape[0]
+    A = np.zeros(n)
+    for t in range(f.shape[0]):
+        obtuse = -1
+        for k in range(3):
+            if cot[t, k] < 0.0:
+                obtuse = k
+        if obtuse < 0:
+            for k in range(3):
+                i = f[t, k]
+                j = f[t, (k + 1) % 3]
+                l = f[t, (k + 2) % 3]
+                # edge i-j is opposite corner k+2, edge i-l opposite corner k+1
+                dij = 0.0
+                dil = 0.0
+                for d in range(3):
+                    dij += (v[j, d] - v[i, d]) ** 2
+                    dil += (v[l, d] - v[i, d]) ** 2
+                A[i] += 0.125 * (dij * cot[t, (k + 2) % 3] + dil * cot[t, (k + 1) % 3])
+        else:
+            for k in range(3):
+                if k == obtuse:
+                    A[f[t, k]] += 0.5 * farea[t]
+                else:
+                    A[f[t, k]] += 0.25 * farea[t]
+    return A
+
+
+@njit(cache=True)
+def _mean_curvature_vectors(v, f, cot):
+    n = v.shape[0]
+    Y = np.zeros((n, 3))
+    for t in range(f.shape[0]):
+        for k in range(3):
+            c = cot[t, k]
+            i = f[t, (k + 1) % 3]
+            j = f[t, (k + 2) % 3]
+            for d in range(3):
+                e = v[i, d] - v[j, d]
+                Y[i, d] += c * e
+                Y[j, d] -= c * e
+    return Y
+
+
+@njit(cache=True)
+def _vertex_normals(n, f, cross):
+    N = np.zeros((n, 3))
+    for t in range(f.shape[0]):
+        for k in range(3):
+            for d in range(3):
+                N[f[t, k], d] += cross[t, d]
+    return N
+
+
+@njit(cache=True)
+def _angle_sums(v, f, cot):
+    n = v.shape[0]
+    s = np.zeros(n)
+    for t in range(f.shape[0]):
+        for k in range(3):
+            # angle from its cotangent, in (0, pi)
+            s[f[t, k]] += np.arctan2(1.0, cot[t, k])
+    return s
+
+
+@njit(cache=True)
+def _edge_dihedral_sum(v, edges, wings):
+    """0.5 * sum_e  l_e * theta_e, theta the signed exterior dihedral angle.
+
+    ``wings[e] = (a, b)`` are the vertices opposite edge ``e = (i, j)`` in the
+    face that traverses it as ``i -> j`` (apex a) and the one that traverses
+    it as ``j -> i`` (apex b).  theta > 0 where the surface is convex.
+    """
+    total = 0.0
+    for e in range(edges.shape[0]):
+        i = edges[e, 0]
+        j = edges[e, 1]
+        a = wings[e, 0]
+        b = wings[e, 1]
+        ex = v[j, 0] - v[i, 0]; ey = v[j, 1] - v[i, 1]; ez = v[j, 2] - v[i, 2]
+        l = np.sqrt(ex * ex + ey * ey + ez * ez)
+        # face (i, j, a): normal n1 = (j - i) x (a - i); face (j, i, b): n2 = (b - i) x (j - i)
+        ax = v[a, 0] - v[i, 0]; ay = v[a, 1] - v[i, 1]; az = v[a, 2] - v[i, 2]
+        bx = v[b, 0] - v[i, 0]; by = v[b, 1] - v[i, 1]; bz = v[b, 2] - v[i, 2]
+        n1x = ey * az - ez * ay; n1y = ez * ax - ex * az; n1z = ex * ay - ey * ax
+        n2x = by * ez - bz * ey; n2y = bz * ex - bx * ez; n2z = bx * ey - by * ex
+        cx = n1y * n2z - n1z * n2y; cy = n1z * n2x - n1x * n2z; cz = n1x * n2y - n1y * n2x
+        sin_t = (cx * ex + cy * ey + cz * ez) / l
+        cos_t = n1x * n2x + n1y * n2y + n1z * n2z
+        theta = np.arctan2(sin_t, cos_t)
+        total += 0.5 * l * theta
+    return total
+
+
+@njit(cache=True)
+def _wall_moments(v, f, z_wall):
+    """(volume, integral of (z_wall - z) dV) by signed tetrahedra from the origin."""
+    vol = 0.0
+    mz = 0.0
+    for t in range(f.shape[0]):
+        a = v[f[t, 0]]
+        b = v[f[t, 1]]
+        c = v[f[t, 2]]
+        det = (a[0] * (b[1] * c[2] - b[2] * c[1])
+               - a[1] * (b[0] * c[2] - b[2] * c[0])
+               + a[2] * (b[0] * c[1] - b[1] * c[0]))
+        tv = det / 6.0
+        vol += tv
+        mz += tv * (a[2] + b[2] + c[2]) / 4.0
+    return vol, z_wall * vol - mz
+
+
+# ----------------------------------------------------------------------------
+# public wrappers
+# ----------------------------------------------------------------------------
+def _arrays(vertices, faces):
+    return (np.ascontiguousarray(vertices, dtype=np.float64),
+            np.ascontiguousarray(faces, dtype=np.int64))
+
+
+def face_areas(vertices, faces):
+    """Triangle areas.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+
+    Returns
+    -------
+    (m,) float64
+    """
+    v, f = _arrays(vertices, faces)
+    return 0.5 * np.linalg.norm(_face_cross(v, f), axis=1)
+
+
+def face_normals(vertices, faces):
+    """Unit outward face normals, (m, 3) float64."""
+    v, f = _arrays(vertices, faces)
+    c = _face_cross(v, f)
+    return c / np.linalg.norm(c, axis=1)[:, None]
+
+
+def cotangents(vertices, faces):
+    """Cotangent of the interior angle at each corner, (m, 3) float64."""
+    v, f = _arrays(vertices, faces)
+    return _cotangents(v, f)
+
+
+def mixed_voronoi_areas(vertices, faces):
+    """Mixed Voronoi vertex areas (Meyer et al. 2003), (n,) float64; they sum to the area."""
+    v, f = _arrays(vertices, faces)
+    cot = _cotangents(v, f)
+    farea = 0.5 * np.linalg.norm(_face_cross(v, f), axis=1)
+    return _mixed_areas(v, f, cot, farea)
+
+
+def cotan_laplacian(vertices, faces):
+    """Cotangent stiffness matrix ``L`` (symmetric, positive semi-definite).
+
+    ``(L u)_i = 1/2 sum_j (cot a_ij + cot b_ij) (u_i - u_j)``, so that
+    ``-M^{-1} L`` approximates the Laplace–Beltrami operator with ``M`` the
+    diagonal of mixed areas, and ``u^T L u`` approximates ``int |grad u|^2 dA``.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, (n, n) float64
+    """
+    v, f = _arrays(vertices, faces)
+    n = len(v)
+    cot = _cotangents(v, f)
+    rows = np.concatenate([f[:, 1], f[:, 2], f[:, 2], f[:, 0], f[:, 0], f[:, 1]])
+    cols = np.concatenate([f[:, 2], f[:, 1], f[:, 0], f[:, 2], f[:, 1], f[:, 0]])
+    w = 0.5 * np.concatenate([cot[:, 0], cot[:, 0], cot[:, 1], cot[:, 1], cot[:, 2], cot[:, 2]])
+    W = sp.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+    d = np.asarray(W.sum(axis=1)).ravel()
+    return (sp.diags(d) - W).tocsr()
+
+
+def mean_curvature_vectors(vertices, faces):
+    """``Y_i = sum_j (cot a_ij + cot b_ij)(x_i - x_j) = 4 A_i H_i n_i``, (n, 3) float64."""
+    v, f = _arrays(vertices, faces)
+    return _mean_curvature_vectors(v, f, _cotangents(v, f))
+
+
+def vertex_normals(vertices, faces):
+    """Unit area-weighted vertex normals, (n, 3) float64."""
+    v, f = _arrays(vertices, faces)
+    N = _vertex_normals(len(v), f, _face_cross(v, f))
+    return N / np.linalg.norm(N, axis=1)[:, None]
+
+
+def mean_curvature(vertices, faces, areas=None):
+    """Signed mean curvature per vertex, ``H = (k1 + k2) / 2``, (n,) float64.
+
+    ``|H_i| = |Y_i| / (4 A_i)`` with the sign of ``Y_i . N_i``.
+    """
+    v, f = _arrays(vertices, faces)
+    cot = _cotangents(v, f)
+    cross = _face_cross(v, f)
+    if areas is None:
+        areas = _mixed_areas(v, f, cot, 0.5 * np.linalg.norm(cross, axis=1))
+    Y = _mean_curvature_vectors(v, f, cot)
+    N = _vertex_normals(len(v), f, cross)
+    sign = np.sign(np.einsum("ij,ij->i", Y, N))
+    return sign * np.linalg.norm(Y, axis=1) / (4.0 * areas)
+
+
+def integrated_mean_curvature_vertex(vertices, faces, signed=True):
+    """``sum_i H_i A_i`` (signed) or ``sum_i |H_i| A_i`` (unsigned)."""
+    v, f = _arrays(vertices, faces)
+    cot = _cotangents(v, f)
+    Y = _mean_curvature_vectors(v, f, cot)
+    mag = np.linalg.norm(Y, axis=1) / 4.0
+    if not signed:
+        return float(mag.sum())
+    N = _vertex_normals(len(v), f, _face_cross(v, f))
+    return float((np.sign(np.einsum("ij,ij->i", Y, N)) * mag).sum())
+
+
+def edge_wings(faces):
+    """Unique edges and their two opposite vertices.
+
+    Returns
+    -------
+    edges : (e, 2) int64
+        ``(i, j)`` as traversed by the first face (apex ``wings[:, 0]``).
+    wings : (e, 2) int64
+        Apex of the face traversing ``i -> j`` and of the one traversing ``j -> i``.
+    """
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    i = f.ravel()
+    j = np.roll(f, -1, axis=1).ravel()
+    apex = np.roll(f, -2, axis=1).ravel()
+    fwd = i < j
+    key = np.where(fwd, i * (f.max() + 1) + j, j * (f.max() + 1) + i)
+    order = np.lexsort((~fwd, key))
+    key_s = key[order]
+    if len(key_s) % 2 or np.any(key_s[0::2] != key_s[1::2]):
+        raise ValueError("edge_wings needs a closed edge-manifold mesh")
+    a = order[0::2]   # forward (i < j) traversal, sorted first since ~fwd is False
+    b = order[1::2]
+    edges = np.stack([i[a], j[a]], axis=1)
+    wings = np.stack([apex[a], apex[b]], axis=1)
+    return edges, wings
+
+
+def integrated_mean_curvature_edges(vertices, faces):
+    """``1/2 sum_edges l theta``, exact integrated mean curvature for polyhedra."""
+    v, f = _arrays(vertices, faces)
+    edges, wings = edge_wings(f)
+    return float(_edge_dihedral_sum(v, edges, wings))
+
+
+def angle_deficit(vertices, faces):
+    """Integrated Gaussian curvature per vertex, ``2 pi - sum of angles``, (n,) float64."""
+    v, f = _arrays(vertices, faces)
+    return 2.0 * np.pi - _angle_sums(v, f, _cotangents(v, f))
+
+
+def surface_area(vertices, faces):
+    """Total area."""
+    return float(face_areas(vertices, faces).sum())
+
+
+def enclosed_volume(vertices, faces):
+    """Signed enclosed volume (positive for outward faces)."""
+    v, f = _arrays(vertices, faces)
+    return float(_wall_moments(v, f, 0.0)[0])
+
+
+def buoyancy_integral(vertices, faces, z_wall=None):
+    """``int (z_wall - z) dV`` over the enclosed polyhedron, exact.
+
+    Parameters
+    ----------
+    z_wall : float, optional
+        Height of the top wall; default the highest vertex (the droplet touches it).
+    """
+    v, f = _arrays(vertices, faces)
+    if z_wall is None:
+        z_wall = float(v[:, 2].max())
+    return float(_wall_moments(v, f, float(z_wall))[1])

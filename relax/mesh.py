@@ -1,0 +1,256 @@
+"""The triangle-mesh model: plain arrays plus a thin frozen dataclass.
+
+A mesh is ``(vertices (n, 3) float64, faces (m, 3) int64)``.  Kernels in
+:mod:`relax.geometry` only ever see those two arrays; :class:`Mesh` coerces
+dtypes, optionally validates, and caches nothing but derived connectivity.
+
+Validation (:func:`validate_closed_surface`) checks, in this order, that the
+surface is a usable closed droplet: finite coordinates, well-formed faces, no
+unused or repeated vertices, no zero-area faces, every edge shared by exactly
+two faces (closed and edge-manifold), consistently oriented faces, and a single
+connected component.  Each failure raises :class:`MeshError` naming the problem
+and the offending element.  The only repair ever made is the global orientation
+flip (:func:`orient_outward`), which is reported to the caller.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "Mesh",
+    "MeshError",
+    "validate_closed_surface",
+    "orient_outward",
+    "unique_edges",
+    "signed_volume",
+]
+
+
+class MeshError(ValueError):
+    """A mesh that is not a valid closed, oriented, manifold droplet surface."""
+
+
+def _as_arrays(vertices, faces):
+    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
+    f = np.asarray(faces)
+    if f.size and not np.issubdtype(f.dtype, np.integer):
+        if not np.all(np.isfinite(f)) or not np.all(f == np.round(f)):
+            raise MeshError("faces must hold integer vertex indices")
+    f = np.ascontiguousarray(f.astype(np.int64))
+    return v, f
+
+
+def signed_volume(vertices, faces):
+    """Volume enclosed by the triangles (positive for outward orientation).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+
+    Returns
+    -------
+    float
+        ``sum(a . (b x c)) / 6`` over faces ``(a, b, c)``.
+    """
+    a = vertices[faces[:, 0]]
+    b = vertices[faces[:, 1]]
+    c = vertices[faces[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+def unique_edges(faces):
+    """Undirected edges of a triangle mesh.
+
+    Parameters
+    ----------
+    faces : (m, 3) int64
+
+    Returns
+    -------
+    edges : (e, 2) int64
+        Sorted vertex pairs ``(i < j)``, each once.
+    face_edge : (m, 3) int64
+        Index into ``edges`` of edge ``k`` of each face, where edge ``k`` joins
+        corners ``k`` and ``k + 1 (mod 3)``.
+    counts : (e,) int64
+        Number of faces using each edge.
+    """
+    directed = np.stack(
+        [faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1
+    ).reshape(-1, 2)
+    und = np.sort(directed, axis=1)
+    edges, inverse, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+    return edges.astype(np.int64), inverse.reshape(-1, 3).astype(np.int64), counts.astype(np.int64)
+
+
+def _components(n, edges):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    return connected_components(g, directed=False)
+
+
+def validate_closed_surface(vertices, faces, *, area_tol=1e-14):
+    """Raise :class:`MeshError` unless ``(vertices, faces)`` is a valid droplet.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    area_tol : float
+        Faces with area below ``area_tol * mean_area`` count as degenerate.
+
+    Notes
+    -----
+    Orientation is checked for *consistency* only; whether the consistent
+    orientation points outward is settled by :func:`orient_outward`.
+    """
+    v, f = _as_arrays(vertices, faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"vertices must have shape (n, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshError(f"faces must have shape (m, 3), got {f.shape}")
+    if len(v) < 4 or len(f) < 4:
+        raise MeshError(f"too few elements for a closed surface: {len(v)} vertices, {len(f)} faces")
+    bad = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
+    if bad.size:
+        raise MeshError(f"non-finite coordinates at vertex {bad[0]} ({bad.size} vertices in all)")
+    if f.min() < 0 or f.max() >= len(v):
+        k = int(np.flatnonzero((f < 0).any(1) | (f >= len(v)).any(1))[0])
+        raise MeshError(f"face {k} refers to a vertex index out of range: {f[k].tolist()}")
+    rep = np.flatnonzero((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]))
+    if rep.size:
+        raise MeshError(f"degenerate face {rep[0]} repeats a vertex: {f[rep[0]].tolist()}")
+    used = np.zeros(len(v), bool)
+    used[f.ravel()] = True
+    if not used.all():
+        k = int(np.flatnonzero(~used)[0])
+        raise MeshError(f"unused vertex {k} ({int((~used).sum())} vertices belong to no face)")
+    _, first, cnt = np.unique(v, axis=0, return_index=True, return_counts=True)
+    if (cnt > 1).any():
+        dup = np.flatnonzero(np.all(v == v[first[np.flatnonzero(cnt > 1)[0]]], axis=1))
+        raise MeshError(f"repeated vertex: vertices {dup.tolist()} have the same coordinates")
+    cr = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    tiny = np.flatnonzero(area <= area_tol * max(area.mean(), np.finfo(float).tiny))
+    if tiny.size:
+        raise MeshError(f"zero-area face {tiny[0]} (vertices {f[tiny[0]].tolist()}; {tiny.size} in all)")
+    edges, face_edge, counts = unique_edges(f)
+    if (counts == 1).any():
+        e = edges[np.flatnonzero(counts == 1)[0]]
+        raise MeshError(
+            f"open mesh: boundary edge ({e[0]}, {e[1]}) belongs to one face "
+            f"({int((counts == 1).sum())} boundary edges)"
+        )
+    if (counts > 2).any():
+        e = edges[np.flatnonzero(counts > 2)[0]]
+        raise MeshError(
+            f"non-manifold edge ({e[0]}, {e[1]}) is shared by {counts[counts > 2][0]} faces"
+        )
+    # consistent orientation: each undirected edge must appear once as (i, j) and once as (j, i)
+    directed = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1).reshape(-1, 2)
+    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
+    per_edge = np.bincount(face_edge.ravel(), weights=forward, minlength=len(edges))
+    wrong = np.flatnonzero(per_edge != 1)
+    if wrong.size:
+        e = edges[wrong[0]]
+        fa = np.flatnonzero((face_edge == wrong[0]).any(1))
+        raise MeshError(
+            f"inconsistent orientation: faces {fa.tolist()} traverse edge ({e[0]}, {e[1]}) "
+            f"in the same direction ({wrong.size} such edges)"
+        )
+    ncomp, labels = _components(len(v), edges)
+    if ncomp != 1:
+        sizes = np.bincount(labels)
+        raise MeshError(
+            f"mesh has {ncomp} connected components (sizes {sorted(sizes.tolist(), reverse=True)[:5]}); "
+            "a droplet is one closed surface"
+        )
+    return v, f
+
+
+def orient_outward(vertices, faces):
+    """Flip all faces if the signed volume is negative.
+
+    Returns
+    -------
+    faces : (m, 3) int64
+    flipped : bool
+    """
+    if signed_volume(vertices, faces) < 0:
+        return np.ascontiguousarray(faces[:, ::-1]), True
+    return faces, False
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A closed triangulated surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Counter-clockwise seen from outside (positive signed volume).
+    validate : bool
+        Run :func:`validate_closed_surface` and orient outward.  Default True.
+    meta : dict
+        Free-form provenance (template parameters, source file, ...).
+
+    Attributes
+    ----------
+    flipped : bool
+        True when the faces were globally re-oriented on construction.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    validate: bool = True
+    meta: dict = field(default_factory=dict)
+    flipped: bool = field(default=False, init=False)
+
+    def __post_init__(self):
+        v, f = _as_arrays(self.vertices, self.faces)
+        flipped = False
+        if self.validate:
+            v, f = validate_closed_surface(v, f)
+            f, flipped = orient_outward(v, f)
+        v.setflags(write=False)
+        f.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+        object.__setattr__(self, "flipped", flipped)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    @property
+    def volume(self) -> float:
+        return signed_volume(self.vertices, self.faces)
+
+    @property
+    def radius(self) -> float:
+        """Equivalent-volume radius R = (3V / 4 pi)^(1/3)."""
+        return float(np.cbrt(3.0 * self.volume / (4.0 * np.pi)))
+
+    def edges(self):
+        """Unique undirected edges, (e, 2) int64."""
+        return unique_edges(self.faces)[0]
+
+    def with_vertices(self, vertices, validate=False) -> "Mesh":
+        """Same connectivity and meta, new positions."""
+        return Mesh(np.asarray(vertices, dtype=np.float64), self.faces, validate=validate, meta=dict(self.meta))
+
+    def scaled_to_unit_radius(self) -> tuple["Mesh", float]:
+        """Return the mesh centred at its centroid and scaled to R = 1, and the old R."""
+        R = self.radius
+        c = self.vertices.mean(axis=0)
+        return self.with_vertices((self.vertices - c) / R), R
