@@ -1,0 +1,83 @@
+#!/usr/bin/env python
+"""Fixed-template (r, Γ) phase diagram of paper Fig. 2d for any energy table.
+
+Examples
+--------
+    python scripts/phase_diagram.py --table paper --upsilon 4 --pi 0 --pi 1e-8 --png fig2d.png
+    python scripts/phase_diagram.py --table computed --convention signed --json
+    python scripts/phase_diagram.py --table my_table.toml --upsilon 3.6 --pdf diagram.pdf
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from relax import phase
+from relax.tables import TableUnavailableError, load_table
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--table", default="paper", help="'paper', 'computed' or a .json/.toml table file (default: paper)")
+    ap.add_argument("--convention", choices=("signed", "paper"), default="signed",
+                    help="E_H convention for --table computed (default: signed)")
+    ap.add_argument("--vertices", type=int, default=None, help="mesh resolution for --table computed")
+    ap.add_argument("--upsilon", type=float, default=4.0, help="Υ = Y/(κH0²) (default: 4)")
+    ap.add_argument("--pi", type=float, action="append", default=None,
+                    help="Π = gΔρ/(κH0⁴); repeat for several (default: 0 and 1e-8)")
+    ap.add_argument("--r-min", type=float, default=1.0, help="smallest r (default: 1)")
+    ap.add_argument("--r-max", type=float, default=1e4, help="largest r (default: 1e4)")
+    ap.add_argument("--gamma-min", type=float, default=0.0, help="lowest Γ (default: 0)")
+    ap.add_argument("--gamma-max", type=float, default=1.3, help="highest Γ (default: 1.3)")
+    ap.add_argument("--n-r", type=int, default=400, help="samples in r (default: 400)")
+    ap.add_argument("--n-gamma", type=int, default=300, help="samples in Γ for the regions (default: 300)")
+    ap.add_argument("--png", metavar="FILE", help="write the figure as PNG")
+    ap.add_argument("--pdf", metavar="FILE", help="write the figure as PDF")
+    ap.add_argument("--svg", metavar="FILE", help="write the figure as SVG")
+    ap.add_argument("--json", action="store_true", help="print bounds, r_peak and sampled boundaries as JSON")
+    return ap
+
+
+def _figure_paths(args) -> list[str]:
+    out = []
+    for ext in ("png", "pdf", "svg"):
+        p = getattr(args, ext)
+        if p is not None:
+            if not p.lower().endswith("." + ext):
+                raise ValueError(f"--{ext} {p!r}: the file name must end in .{ext}")
+            out.append(p)
+    return out
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        figs = _figure_paths(args)
+        table = load_table(args.table, vertices=args.vertices, convention=args.convention)
+        pis = args.pi if args.pi is not None else [0.0, 1e-8]
+        pd = phase.phase_diagram(table, args.upsilon, pis, r_range=(args.r_min, args.r_max),
+                                 gamma_range=(args.gamma_min, args.gamma_max), n_r=args.n_r,
+                                 n_gamma=args.n_gamma)
+        if figs:
+            from relax.plots import plot_phase_diagram, save_figure
+            fig = plot_phase_diagram(pd)
+            for p in figs:
+                save_figure(fig, p)
+    except (ValueError, TableUnavailableError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(pd.to_dict(), indent=1, allow_nan=False))
+    else:
+        b = pd.bounds
+        print(f"table {table.name!r} (E_H convention: {table.convention}), Υ = {pd.upsilon:g}")
+        print(f"Eq. (5) faceting window: {b.lower:.4g} < Γ < {b.upper:.4g}")
+        print(f"peak of the sphere–icosahedron boundary: r = 2ΔW/ΔH = {pd.r_peak:.4g}")
+        for p in figs:
+            print(f"wrote {p}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
