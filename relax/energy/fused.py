@@ -1,0 +1,396 @@
+"""All geometric terms and their gradients in two passes over the faces.
+
+This module holds the compiled passes shared by the curvature terms
+(:mod:`~relax.energy.willmore`, :mod:`~relax.energy.spontaneous`) and the
+fused driver :func:`geometric_energies_and_gradients`, which returns the
+values of every geometric term, the gradient of a weighted sum of them and the
+volume gradient from
+
+1. one forward pass over faces (:func:`_forward`): cotangents, mixed areas,
+   mean-curvature vectors ``Y``, area-weighted normals, total area, and, if
+   asked, volume and buoyancy moments;
+2. one pass over vertices (:func:`_vertex_pass`): values of E_W and signed
+   E_H, the adjoints ``dE/dY_i`` and ``dE/dA_i``, and the (purely local)
+   buoyancy gradient;
+3. one backward pass over faces (:func:`_backward`) through the cotangents,
+   the edge vectors of ``Y``, the mixed areas and the face areas (which also
+   carries the capillary gradient).
+
+Definitions and conventions are those of the per-term modules, whose
+docstrings give the maths.  Volume and buoyancy are computed here by surface
+integrals rather than by the tetrahedra of :mod:`~relax.energy.volume` and
+:mod:`~relax.energy.buoyancy` (identical for a closed polyhedron, up to
+rounding), with ``c_t = (x1 - x0) x (x2 - x0)`` and ``N_i = sum_{t ∋ i} c_t``:
+
+- ``V = sum_t c_t . (x0 + x1 + x2) / 18`` and ``dV/dx_i = N_i / 6``;
+- with ``phi = z_wall - z`` (linear on each face),
+  ``E_G = -1/2 oint phi^2 n_z dA = -sum_t c_tz (sum_k phi_k^2 + sum_{j<k} phi_j phi_k) / 24``
+  and, at fixed wall, ``dE_G/dx_i = sum_t int_t phi lambda_i n dA
+  = (phi_i N_i + M_i) / 24`` with ``M_i = sum_{t ∋ i} (phi_0 + phi_1 + phi_2) c_t``.
+
+Memory layout (for speed; the kernels are compute- and scatter-bound):
+``fc (m, 4)`` holds ``cot_0, cot_1, cot_2, 1/C`` per face (``C`` twice the
+area); ``acc (n, 10)`` holds ``Y (3), N (3), M (3), A`` per vertex;
+``adj (n, 4)`` holds ``dE/dY (3), dE/dA`` per vertex.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["TERMS", "FusedWorkspace", "geometric_energies_and_gradients"]
+
+#: Order of the entries of ``values`` returned by
+#: :func:`geometric_energies_and_gradients`.
+TERMS = ("willmore", "spontaneous", "capillary", "buoyancy", "volume")
+
+
+# ----------------------------------------------------------------------------
+# kernels
+# ----------------------------------------------------------------------------
+@njit(cache=True)
+def _forward(v, f, wall, z_wall, fc, acc):
+    """Forward pass over faces.
+
+    Parameters
+    ----------
+    v : (n, 3) float64
+    f : (m, 3) int64
+    wall : bool
+        Also accumulate volume, buoyancy and ``M`` (otherwise they are 0).
+    z_wall : float
+    fc : (m, 4) float64
+        Output: ``cot_0, cot_1, cot_2`` (corner ``k``) and ``1 / C``.
+    acc : (n, 10) float64
+        Output (zeroed here): ``Y``, ``N``, ``M`` and the mixed area ``A``.
+
+    Returns
+    -------
+    area, buoyancy, volume : float
+    """
+    m = f.shape[0]
+    acc[:, :] = 0.0
+    area = 0.0
+    buoy = 0.0
+    vol = 0.0
+    for t in range(m):
+        # unsigned indices: no negative-index wraparound code in the loop
+        i0 = np.uint64(f[t, 0]); i1 = np.uint64(f[t, 1]); i2 = np.uint64(f[t, 2])
+        # E_k = x_{k+1} - x_{k+2}: the edge opposite corner k
+        e0x = v[i1, 0] - v[i2, 0]; e0y = v[i1, 1] - v[i2, 1]; e0z = v[i1, 2] - v[i2, 2]
+        e1x = v[i2, 0] - v[i0, 0]; e1y = v[i2, 1] - v[i0, 1]; e1z = v[i2, 2] - v[i0, 2]
+        e2x = v[i0, 0] - v[i1, 0]; e2y = v[i0, 1] - v[i1, 1]; e2z = v[i0, 2] - v[i1, 2]
+        # c = (x1 - x0) x (x2 - x0) = E_1 x E_2
+        cx = e1y * e2z - e1z * e2y
+        cy = e1z * e2x - e1x * e2z
+        cz = e1x * e2y - e1y * e2x
+        C = np.sqrt(cx * cx + cy * cy + cz * cz)
+        q = 1.0 / C
+        # cot at corner k = (x_{k+1} - x_k) . (x_{k+2} - x_k) / C = -E_{k+2} . E_{k+1} / C
+        c0 = -(e1x * e2x + e1y * e2y + e1z * e2z) * q
+        c1 = -(e2x * e0x + e2y * e0y + e2z * e0z) * q
+        c2 = -(e0x * e1x + e0y * e1y + e0z * e1z) * q
+        fc[t, 0] = c0; fc[t, 1] = c1; fc[t, 2] = c2; fc[t, 3] = q
+        area += 0.5 * C
+        if c0 < 0.0 or c1 < 0.0 or c2 < 0.0:
+            # obtuse face: area/2 at the obtuse corner, area/4 at the others (area = C/2)
+            a0 = (0.25 if c0 < 0.0 else 0.125) * C
+            a1 = (0.25 if c1 < 0.0 else 0.125) * C
+            a2 = (0.25 if c2 < 0.0 else 0.125) * C
+        else:
+            # Voronoi: |E_k|^2 cot_k / 8 to both ends of edge k
+            s0 = 0.125 * (e0x * e0x + e0y * e0y + e0z * e0z) * c0
+            s1 = 0.125 * (e1x * e1x + e1y * e1y + e1z * e1z) * c1
+            s2 = 0.125 * (e2x * e2x + e2y * e2y + e2z * e2z) * c2
+            a0 = s1 + s2; a1 = s2 + s0; a2 = s0 + s1
+        Sx = 0.0; Sy = 0.0; Sz = 0.0
+        if wall:
+            z0 = v[i0, 2]; z1 = v[i1, 2]; z2 = v[i2, 2]
+            vol += (cx * (v[i0, 0] + v[i1, 0] + v[i2, 0]) + cy * (v[i0, 1] + v[i1, 1] + v[i2, 1])
+                    + cz * (z0 + z1 + z2))
+            f0 = z_wall - z0; f1 = z_wall - z1; f2 = z_wall - z2
+            buoy -= cz * (f0 * f0 + f1 * f1 + f2 * f2 + f0 * f1 + f1 * f2 + f2 * f0)
+            S = f0 + f1 + f2
+            Sx = S * cx; Sy = S * cy; Sz = S * cz
+        # Y_a += cot_k E_k, Y_b -= cot_k E_k for the edge (a, b) = (k+1, k+2)
+        acc[i0, 0] += c2 * e2x - c1 * e1x; acc[i0, 1] += c2 * e2y - c1 * e1y; acc[i0, 2] += c2 * e2z - c1 * e1z
+        acc[i0, 3] += cx; acc[i0, 4] += cy; acc[i0, 5] += cz
+        acc[i0, 6] += Sx; acc[i0, 7] += Sy; acc[i0, 8] += Sz
+        acc[i0, 9] += a0
+        acc[i1, 0] += c0 * e0x - c2 * e2x; acc[i1, 1] += c0 * e0y - c2 * e2y; acc[i1, 2] += c0 * e0z - c2 * e2z
+        acc[i1, 3] += cx; acc[i1, 4] += cy; acc[i1, 5] += cz
+        acc[i1, 6] += Sx; acc[i1, 7] += Sy; acc[i1, 8] += Sz
+        acc[i1, 9] += a1
+        acc[i2, 0] += c1 * e1x - c0 * e0x; acc[i2, 1] += c1 * e1y - c0 * e0y; acc[i2, 2] += c1 * e1z - c0 * e0z
+        acc[i2, 3] += cx; acc[i2, 4] += cy; acc[i2, 5] += cz
+        acc[i2, 6] += Sx; acc[i2, 7] += Sy; acc[i2, 8] += Sz
+        acc[i2, 9] += a2
+    return area, buoy / 24.0, vol / 18.0
+
+
+@njit(cache=True)
+def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
+    """Values of E_W and signed E_H, their weighted adjoints, buoyancy gradient.
+
+    Fills ``adj[:, :3] = wW Y/(4A) + wH s Y/|Y|`` (``s = sign(Y . N)``, and
+    the second term 0 where ``Y = 0``), ``adj[:, 3] = -wW |Y|^2/(8 A^2)``, and
+    sets ``g = wG dE_G/dx`` at fixed wall (``g = 0`` when ``wG == 0``).
+
+    Returns
+    -------
+    e_willmore, e_spontaneous : float
+    """
+    eW = 0.0
+    eH = 0.0
+    for i in range(acc.shape[0]):
+        r = acc[i]
+        y0 = r[0]; y1 = r[1]; y2 = r[2]
+        yy = y0 * y0 + y1 * y1 + y2 * y2
+        y = np.sqrt(yy)
+        qa = 1.0 / r[9]
+        eW += 0.125 * yy * qa
+        yn = y0 * r[3] + y1 * r[4] + y2 * r[5]
+        s = 1.0 if yn > 0.0 else (-1.0 if yn < 0.0 else 0.0)
+        eH += s * y
+        k = 0.25 * wW * qa
+        if y > 0.0:
+            k += wH * s / y
+        adj[i, 0] = k * y0
+        adj[i, 1] = k * y1
+        adj[i, 2] = k * y2
+        adj[i, 3] = -0.125 * wW * yy * qa * qa
+        if wG != 0.0:
+            h = wG / 24.0
+            phi = h * (z_wall - v[i, 2])
+            g[i, 0] = phi * r[3] + h * r[6]
+            g[i, 1] = phi * r[4] + h * r[7]
+            g[i, 2] = phi * r[5] + h * r[8]
+        else:
+            g[i, 0] = 0.0
+            g[i, 1] = 0.0
+            g[i, 2] = 0.0
+    return eW, eH
+
+
+@njit(cache=True)
+def _backward(v, f, fc, adj, with_areas, garea0, g):
+    """Back-propagate vertex adjoints through every face; add into ``g``.
+
+    Everything a face contributes (its cotangents, its area, its Voronoi
+    terms) is a function of its squared edge lengths ``L_k = |E_k|^2``, except
+    the edge vectors multiplying the cotangents in ``Y``.  With ``C`` twice the
+    area, ``cot_k = (L_{k+1} + L_{k+2} - L_k) / (2 C)`` and ``dC/dL_j = cot_j / 2``,
+    so ``d cot_k / d L_j = (s_kj - cot_k cot_j) / (2 C)`` (``s_kj = -1`` if
+    ``j == k``, else ``+1``) and ``d area / d L_j = cot_j / 4``.  A face's
+    adjoints are gathered into one scalar ``lam_j = dE/dL_j`` per edge, then
+    ``dL_j/dx = +-2 E_j`` at the edge's two ends.  On obtuse faces the mixed
+    areas are ``area/2`` and ``area/4`` (the branch in force is differentiated).
+
+    Parameters
+    ----------
+    v : (n, 3) float64
+    f : (m, 3) int64
+    fc : (m, 4) float64
+        From :func:`_forward`.
+    adj : (n, 4) float64
+        ``dE/dY_i`` and ``dE/dA_i``.
+    with_areas : bool
+        False skips the mixed-area adjoints (treated as zero).
+    garea0 : float
+        ``dE/d(area_t)`` applied to every face (the capillary weight).
+    g : (n, 3) float64
+        Gradient accumulator, modified in place.
+    """
+    for t in range(f.shape[0]):
+        i0 = np.uint64(f[t, 0]); i1 = np.uint64(f[t, 1]); i2 = np.uint64(f[t, 2])
+        e0x = v[i1, 0] - v[i2, 0]; e0y = v[i1, 1] - v[i2, 1]; e0z = v[i1, 2] - v[i2, 2]
+        e1x = v[i2, 0] - v[i0, 0]; e1y = v[i2, 1] - v[i0, 1]; e1z = v[i2, 2] - v[i0, 2]
+        e2x = v[i0, 0] - v[i1, 0]; e2y = v[i0, 1] - v[i1, 1]; e2z = v[i0, 2] - v[i1, 2]
+        c0 = fc[t, 0]; c1 = fc[t, 1]; c2 = fc[t, 2]; q = fc[t, 3]
+        # d_k = dE/dY_a - dE/dY_b for the edge (a, b) = (k+1, k+2) opposite corner k
+        y0x = adj[i0, 0]; y0y = adj[i0, 1]; y0z = adj[i0, 2]
+        y1x = adj[i1, 0]; y1y = adj[i1, 1]; y1z = adj[i1, 2]
+        y2x = adj[i2, 0]; y2y = adj[i2, 1]; y2z = adj[i2, 2]
+        d0x = y1x - y2x; d0y = y1y - y2y; d0z = y1z - y2z
+        d1x = y2x - y0x; d1y = y2y - y0y; d1z = y2z - y0z
+        d2x = y0x - y1x; d2y = y0y - y1y; d2z = y0z - y1z
+        # adjoints of the three cotangents through Y
+        g0 = d0x * e0x + d0y * e0y + d0z * e0z
+        g1 = d1x * e1x + d1y * e1y + d1z * e1z
+        g2 = d2x * e2x + d2y * e2y + d2z * e2z
+        garea = garea0
+        l0 = 0.0; l1 = 0.0; l2 = 0.0
+        if with_areas:
+            a0 = adj[i0, 3]; a1 = adj[i1, 3]; a2 = adj[i2, 3]
+            if c0 < 0.0 or c1 < 0.0 or c2 < 0.0:
+                garea += ((0.5 if c0 < 0.0 else 0.25) * a0
+                          + (0.5 if c1 < 0.0 else 0.25) * a1
+                          + (0.5 if c2 < 0.0 else 0.25) * a2)
+            else:
+                # A_a, A_b += L_k cot_k / 8
+                s0 = 0.125 * (a1 + a2)
+                s1 = 0.125 * (a2 + a0)
+                s2 = 0.125 * (a0 + a1)
+                g0 += s0 * (e0x * e0x + e0y * e0y + e0z * e0z)
+                g1 += s1 * (e1x * e1x + e1y * e1y + e1z * e1z)
+                g2 += s2 * (e2x * e2x + e2y * e2y + e2z * e2z)
+                l0 = s0 * c0; l1 = s1 * c1; l2 = s2 * c2
+        gsum = g0 + g1 + g2
+        gcot = g0 * c0 + g1 * c1 + g2 * c2
+        h = 0.5 * q
+        ga = 0.25 * garea
+        # 2 dE/dL_k
+        l0 = 2.0 * (l0 + h * (gsum - 2.0 * g0 - c0 * gcot) + ga * c0)
+        l1 = 2.0 * (l1 + h * (gsum - 2.0 * g1 - c1 * gcot) + ga * c1)
+        l2 = 2.0 * (l2 + h * (gsum - 2.0 * g2 - c2 * gcot) + ga * c2)
+        # Q_k = 2 lam_k E_k + cot_k d_k goes to x_{k+1}, -Q_k to x_{k+2}
+        q0x = l0 * e0x + c0 * d0x; q0y = l0 * e0y + c0 * d0y; q0z = l0 * e0z + c0 * d0z
+        q1x = l1 * e1x + c1 * d1x; q1y = l1 * e1y + c1 * d1y; q1z = l1 * e1z + c1 * d1z
+        q2x = l2 * e2x + c2 * d2x; q2y = l2 * e2y + c2 * d2y; q2z = l2 * e2z + c2 * d2z
+        g[i0, 0] += q2x - q1x; g[i0, 1] += q2y - q1y; g[i0, 2] += q2z - q1z
+        g[i1, 0] += q0x - q2x; g[i1, 1] += q0y - q2y; g[i1, 2] += q0z - q2z
+        g[i2, 0] += q1x - q0x; g[i2, 1] += q1y - q0y; g[i2, 2] += q1z - q0z
+
+
+@njit(cache=True)
+def _curvature_value_grad(v, f, wW, wH, wC):
+    """``wW E_W + wH E_H + wC E_C`` gradient, with the three raw values."""
+    n = v.shape[0]
+    fc = np.empty((f.shape[0], 4))
+    acc = np.empty((n, 10))
+    area, buoy, vol = _forward(v, f, False, 0.0, fc, acc)
+    adj = np.empty((n, 4))
+    g = np.empty((n, 3))
+    eW, eH = _vertex_pass(v, acc, wW, wH, 0.0, 0.0, adj, g)
+    _backward(v, f, fc, adj, wW != 0.0, wC, g)
+    return eW, eH, area, g
+
+
+@njit(cache=True)
+def _curvature_values(v, f):
+    """``(E_W, signed E_H, unsigned E_H)`` without gradients."""
+    fc = np.empty((f.shape[0], 4))
+    acc = np.empty((v.shape[0], 10))
+    _forward(v, f, False, 0.0, fc, acc)
+    eW = 0.0
+    eH = 0.0
+    eU = 0.0
+    for i in range(acc.shape[0]):
+        r = acc[i]
+        yy = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+        y = np.sqrt(yy)
+        eW += 0.125 * yy / r[9]
+        yn = r[0] * r[3] + r[1] * r[4] + r[2] * r[5]
+        eH += y if yn > 0.0 else (-y if yn < 0.0 else 0.0)
+        eU += y
+    return eW, eH, eU
+
+
+@njit(cache=True)
+def _fused(v, f, wW, wH, wC, wG, z_wall, top, fc, acc, adj, g, gV, values):
+    """Everything, into the given buffers (shapes as in :class:`FusedWorkspace`)."""
+    area, buoy, vol = _forward(v, f, True, z_wall, fc, acc)
+    eW, eH = _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g)
+    if top >= 0:
+        g[top, 2] += wG * vol
+    if wW != 0.0 or wH != 0.0 or wC != 0.0:
+        _backward(v, f, fc, adj, wW != 0.0, wC, g)
+    for i in range(v.shape[0]):
+        gV[i, 0] = acc[i, 3] / 6.0
+        gV[i, 1] = acc[i, 4] / 6.0
+        gV[i, 2] = acc[i, 5] / 6.0
+    values[0] = eW
+    values[1] = eH
+    values[2] = area
+    values[3] = buoy
+    values[4] = vol
+
+
+# ----------------------------------------------------------------------------
+# public wrapper
+# ----------------------------------------------------------------------------
+def _arrays(vertices, faces):
+    return (np.ascontiguousarray(vertices, dtype=np.float64),
+            np.ascontiguousarray(faces, dtype=np.int64))
+
+
+class FusedWorkspace:
+    """Reusable buffers for :func:`geometric_energies_and_gradients`.
+
+    Repeated calls on meshes of the same size should share one workspace:
+    besides saving allocations, it avoids the page faults of fresh memory
+    (the buffers total about 250 bytes per vertex), which at 10^4 vertices
+    cost as much as the computation itself.
+
+    Parameters
+    ----------
+    n_vertices, n_faces : int
+
+    Attributes
+    ----------
+    values : (5,) float64
+    gradient, volume_gradient : (n, 3) float64
+        The arrays returned by the calls that use this workspace; each call
+        overwrites them.
+    """
+
+    def __init__(self, n_vertices, n_faces):
+        n = int(n_vertices)
+        m = int(n_faces)
+        self.shape = (n, m)
+        self.fc = np.empty((m, 4))
+        self.acc = np.empty((n, 10))
+        self.adj = np.empty((n, 4))
+        self.gradient = np.empty((n, 3))
+        self.volume_gradient = np.empty((n, 3))
+        self.values = np.empty(5)
+
+
+def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontaneous=1.0,
+                                     w_capillary=1.0, w_buoyancy=1.0, z_wall=None,
+                                     workspace=None):
+    """Values of all geometric terms, gradient of their weighted sum, and ``dV/dx``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Closed, consistently oriented surface.
+    w_willmore, w_spontaneous, w_capillary, w_buoyancy : float
+        Weights of E_W, E_H (signed), E_C and E_G in the returned gradient.
+        For the dimensionless energy of SPEC section 1 on a mesh at R = 1 pass
+        ``1, -r, Gamma * r**2, Pi * r**4``.
+    z_wall : float, optional
+        As in :func:`relax.energy.buoyancy.buoyancy_energy_and_gradient`:
+        None means the highest vertex, whose ``z`` then also carries
+        ``w_buoyancy * V`` (a one-sided derivative at ties, given to the
+        lowest-index top vertex); a float is a fixed wall.
+    workspace : FusedWorkspace, optional
+        Buffers to compute in (for repeated calls).  The returned arrays are
+        then the workspace's own and are overwritten by its next use.
+
+    Returns
+    -------
+    values : (5,) float64
+        Raw, unweighted ``(E_W, E_H, E_C, E_G, V)`` in the order of
+        :data:`TERMS` (E_H in the signed convention).
+    gradient : (n, 3) float64
+        ``w_willmore dE_W + w_spontaneous dE_H + w_capillary dE_C + w_buoyancy dE_G``.
+    volume_gradient : (n, 3) float64
+        ``dV/dx``.
+    """
+    v, f = _arrays(vertices, faces)
+    if z_wall is None:
+        top = int(np.argmax(v[:, 2]))
+        zw = float(v[top, 2])
+    else:
+        top = -1
+        zw = float(z_wall)
+    ws = workspace
+    if ws is None:
+        ws = FusedWorkspace(len(v), len(f))
+    elif ws.shape != (len(v), len(f)):
+        raise ValueError(f"workspace is for {ws.shape} (vertices, faces), mesh has {(len(v), len(f))}")
+    _fused(v, f, float(w_willmore), float(w_spontaneous), float(w_capillary), float(w_buoyancy),
+           zw, top, ws.fc, ws.acc, ws.adj, ws.gradient, ws.volume_gradient, ws.values)
+    return ws.values, ws.gradient, ws.volume_gradient
