@@ -1,0 +1,138 @@
+"""Stretching energy ``E_S = (1/2) int sigma^2 dA`` and its gradient.
+
+Thin wrappers around :class:`relax.stress.StressSolver` (see that module for
+the discretisation and the adjoint gradient).  Values are *raw*, in the mesh's
+own units: ``E_S`` scales as ``R^2``, so divide by ``R^2`` (``R = (3V/4pi)^(1/3)``)
+for the dimensionless value of SPEC.md.
+
+For repeated evaluations on one connectivity (a relaxation) the symbolic
+set-up (edges, nested-dissection ordering, sparsity pattern) is done once: the
+wrappers keep the last :class:`~relax.stress.StressSolver` they built and reuse
+it while the faces, defect vertices and ``defects`` object are unchanged (or
+pass your own as ``solver``).  Each call still assembles and factorises the
+matrix once.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..stress import StressError, StressSolver
+
+__all__ = ["stretching_energy", "stretching_energy_and_gradient", "time_stretching"]
+
+
+_LAST = {"solver": None}   # one-entry cache: the last solver built by these wrappers
+
+
+def _solver(vertices, faces, defects, defect_vertices, solver, cache=True):
+    if solver is None:
+        last = _LAST["solver"]
+        if (cache and last is not None and last.defects is defects
+                and np.shape(faces) == last.faces.shape and np.array_equal(faces, last.faces)
+                and np.shape(defect_vertices) == last.dv.shape
+                and np.array_equal(defect_vertices, last.dv)):
+            return last
+        solver = StressSolver(vertices, faces, defects, defect_vertices)
+        if cache:
+            _LAST["solver"] = solver
+        return solver
+    if not isinstance(solver, StressSolver):
+        raise StressError(f"solver must be a StressSolver, got {type(solver).__name__}")
+    f = np.asarray(faces)
+    if f.shape != solver.faces.shape or not np.array_equal(f, solver.faces):
+        raise StressError("solver was built for a different connectivity")
+    if not np.array_equal(np.asarray(defect_vertices), solver.dv):
+        raise StressError("solver was built for different defect vertices")
+    return solver
+
+
+def stretching_energy(vertices, faces, defects, defect_vertices, phi=None, solver=None, cache=True):
+    """Raw stretching energy ``(1/2) sum_i A_i sigma_i^2``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Closed, outward-oriented, genus-0 triangulation.
+    defects : relax.defects.Defects
+    defect_vertices : (k,) int64
+        Vertex carrying each defect.
+    phi : float, optional
+        Screening flux; the optimal one when omitted.
+    solver : StressSolver, optional
+        Reuse the symbolic set-up of an existing solver (same faces and
+        defect vertices).
+    cache : bool
+        When no ``solver`` is given, reuse the one built by the previous call
+        if the faces, the defect vertices and the ``defects`` object are the
+        same (default True); the result does not depend on it.
+
+    Returns
+    -------
+    float
+    """
+    s = _solver(vertices, faces, defects, defect_vertices, solver, cache)
+    return s.solve(vertices, phi).energy
+
+
+def stretching_energy_and_gradient(vertices, faces, defects, defect_vertices, phi=None, solver=None,
+                                   cache=True):
+    """Raw stretching energy and its gradient with respect to the vertices.
+
+    Parameters are those of :func:`stretching_energy`.  At the optimal flux
+    (``phi=None``) the gradient is that of ``min_phi E_S``.
+
+    Returns
+    -------
+    energy : float
+    gradient : (n, 3) float64
+    """
+    s = _solver(vertices, faces, defects, defect_vertices, solver, cache)
+    e, g, _ = s.energy_and_gradient(vertices, phi)
+    return e, g
+
+
+def time_stretching(vertices, faces, defects, defect_vertices, repeat=5, gradient=False):
+    """Wall-clock timings of ``E_S`` at the optimal flux (best of ``repeat``).
+
+    Parameters
+    ----------
+    vertices, faces, defects, defect_vertices
+        As for :func:`stretching_energy`.
+    repeat : int
+        Runs per measurement; the minimum is reported.  Numba compilation is
+        excluded by one warm-up call.
+    gradient : bool
+        Time energy and gradient instead of the energy alone.
+
+    Returns
+    -------
+    dict
+        ``n_vertices``; ``fresh_s``: everything from raw arrays (symbolic
+        set-up, ordering, assembly, factorisation, solves); ``setup_s``: the
+        symbolic set-up alone; ``reuse_s``: one evaluation with a prebuilt
+        solver (assembly, factorisation and solves included); ``energy``.
+    """
+    fn = stretching_energy_and_gradient if gradient else stretching_energy
+    out = fn(vertices, faces, defects, defect_vertices, cache=False)   # warm-up / compile
+    energy = out[0] if gradient else out
+
+    def best(call):
+        ts = []
+        for _ in range(max(1, int(repeat))):
+            t0 = time.perf_counter()
+            call()
+            ts.append(time.perf_counter() - t0)
+        return min(ts)
+
+    solver = StressSolver(vertices, faces, defects, defect_vertices)
+    return {
+        "n_vertices": int(np.asarray(vertices).shape[0]),
+        "gradient": bool(gradient),
+        "fresh_s": best(lambda: fn(vertices, faces, defects, defect_vertices, cache=False)),
+        "setup_s": best(lambda: StressSolver(vertices, faces, defects, defect_vertices)),
+        "reuse_s": best(lambda: fn(vertices, faces, defects, defect_vertices, solver=solver)),
+        "energy": float(energy),
+    }
