@@ -1,0 +1,293 @@
+"""The three template surfaces of Table 1: sphere, rounded icosahedron, platelet.
+
+Every template is a closed triangulated surface scaled so that its enclosed
+volume is exactly ``4 pi / 3`` (R = 1), centred on its volume centroid, and
+carries its defect layout (:mod:`shapes.defects`) snapped to mesh vertices.
+
+- ``sphere``: geodesic icosphere (``10 * 4**k + 2`` vertices), its 12 fivefold
+  vertices on the icosahedron's vertex directions; a Fibonacci sphere for
+  other counts.
+- ``icosahedron``: Minkowski sum of a sharp icosahedron (a face normal to +z)
+  with a ball of radius ``rounding`` (R = 1 units).
+- ``platelet``: the sharp regular hexagonal prism of side ``s`` and height
+  ``h = aspect * s`` (hexagons normal to z, a corner on +x) with all edges
+  and corners rounded off at radius ``rounding``: the Minkowski sum of the
+  inset prism (side ``s - 2 rho / sqrt 3``, height ``h - 2 rho``) with a ball.
+
+Both rounded shapes have exact Steiner integrals (``meta["steiner"]``),
+against which the meshes converge.
+
+Default roundings (``scripts/calibrate_templates.py``): least-squares fit of
+the Steiner values of ``E_W = 2 int H^2``, ``E_C = A`` and
+``E_G = int (z_top - z) dV`` (relative residuals, equal weights) to Table 1.
+For the icosahedron (one parameter) ``rounding = 0.3556``; for the platelet
+(two parameters) ``aspect = 0.10648`` and ``rounding = 0.12062``, which fit
+all three within 0.2 %.  SPEC's nominal ``aspect = 0.1`` cannot bring
+``E_C`` or ``E_G`` within 3.5 % of Table 1 for any rounding; the flat-hexagon
+offset (``rounding = h / 2``) fits ``E_C`` and ``E_G`` but misses ``E_W`` by
+8.5 %.
+
+Discretisation note: the offset surfaces are C^1 with curvature jumps at the
+junctions of faces, cylinders and spheres; the vertex-based discrete
+Willmore energy therefore converges to the Steiner value at first order only
+(about -2.1 % for the icosahedron and -4.1 % for the platelet at 40,962
+vertices), whereas area, volume, ``E_G`` and ``int H`` converge at second order.
+"""
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from relax.defects import Defects, snap_to_vertices
+from relax.mesh import Mesh
+
+from . import rounding as rnd
+from .defects import DEFAULT_CORE, icosahedral_defects, platelet_defects
+from .polyhedra import UNIT_VOLUME, icosahedron as sharp_icosahedron, prism_side_for_unit_volume
+
+__all__ = [
+    "Template",
+    "TemplateError",
+    "TEMPLATE_NAMES",
+    "ICOSAHEDRON_ROUNDING",
+    "PLATELET_ROUNDING",
+    "PLATELET_ASPECT",
+    "MIN_VERTICES",
+    "MAX_VERTICES",
+    "sphere",
+    "icosahedron",
+    "platelet",
+    "make_template",
+]
+
+TEMPLATE_NAMES = ("sphere", "icosahedron", "platelet")
+ICOSAHEDRON_ROUNDING = 0.3556
+PLATELET_ROUNDING = 0.12062
+PLATELET_ASPECT = 0.10648
+MIN_VERTICES = 642
+MAX_VERTICES = 2_621_442
+
+# meshing parameters (see shapes.rounding.mesh_offset_surface)
+_ICO_MESHING = {"premap": (1.0, 1.0, 1.0), "iterations": 30, "grading": 0.0, "max_size_ratio": 1.0}
+_PLATELET_MESHING = {"premap": (2.6, 2.6, 0.3), "iterations": 40, "grading": 0.15, "max_size_ratio": 2.0}
+
+
+class TemplateError(ValueError):
+    """Invalid template request."""
+
+
+@dataclass(frozen=True, eq=False)
+class Template:
+    """A template droplet surface with its defects.
+
+    Parameters
+    ----------
+    name : str
+    mesh : relax.mesh.Mesh
+        Closed, outward oriented, volume ``4 pi / 3``, centred.
+    defects : relax.defects.Defects
+    defect_vertices : (k,) int64
+        Mesh vertex each defect is snapped to.
+    meta : dict
+        Shape parameters and mesh statistics (``rounding``,
+        ``rounding_before_scaling``, sizes before/after scaling, ``level``,
+        ``n_vertices``, ``quality`` with the obtuse fraction and edge-length
+        statistics, ``steiner`` closed forms for the rounded shapes).
+    """
+
+    name: str
+    mesh: Mesh
+    defects: Defects
+    defect_vertices: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        dv = np.ascontiguousarray(np.asarray(self.defect_vertices, dtype=np.int64))
+        if dv.shape != (len(self.defects),):
+            raise TemplateError(f"defect_vertices has shape {dv.shape}, expected ({len(self.defects)},)")
+        if dv.min() < 0 or dv.max() >= self.mesh.n_vertices:
+            raise TemplateError("defect_vertices out of range")
+        dv.setflags(write=False)
+        object.__setattr__(self, "defect_vertices", dv)
+
+
+def _check_n(n_vertices):
+    if isinstance(n_vertices, bool) or not isinstance(n_vertices, numbers.Integral):
+        if isinstance(n_vertices, numbers.Real) and not isinstance(n_vertices, bool) \
+                and np.isfinite(n_vertices) and float(n_vertices).is_integer():
+            n_vertices = int(n_vertices)
+        else:
+            raise TemplateError(f"n_vertices must be an integer, got {n_vertices!r}")
+    n = int(n_vertices)
+    if n < MIN_VERTICES:
+        raise TemplateError(f"n_vertices must be at least {MIN_VERTICES}, got {n}")
+    if n > MAX_VERTICES:
+        raise TemplateError(f"n_vertices must be at most {MAX_VERTICES}, got {n}")
+    return n
+
+
+def _check_core(core):
+    try:
+        c = float(core)
+    except (TypeError, ValueError):
+        raise TemplateError(f"core must be a number, got {core!r}") from None
+    if not np.isfinite(c) or c < 0:
+        raise TemplateError(f"core must be finite and >= 0, got {core!r}")
+    return c
+
+
+def _finish(name, x, f, defects, meta):
+    """Centre on the volume centroid, scale to volume 4 pi / 3, snap defects."""
+    x = np.asarray(x, dtype=np.float64)
+    a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+    tv = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    V = tv.sum()
+    if V < 0:
+        f = np.ascontiguousarray(f[:, ::-1])
+        tv, V = -tv, -V
+    centroid = (tv[:, None] * (a + b + c)).sum(axis=0) / (4.0 * V)
+    x = x - centroid
+    scale = float(np.cbrt(UNIT_VOLUME / V))
+    x = x * scale
+    mesh = Mesh(x, f)
+    idx = snap_to_vertices(defects.positions, mesh.vertices, center=np.zeros(3))
+    # distance of each snapped vertex from the ray through its defect direction
+    p = defects.positions / np.linalg.norm(defects.positions, axis=1)[:, None]
+    w = mesh.vertices[idx]
+    snap_dist = np.linalg.norm(w - np.einsum("ij,ij->i", w, p)[:, None] * p, axis=1)
+    q = rnd.mesh_quality(mesh.vertices, mesh.faces)
+    meta = dict(meta)
+    meta.update({
+        "name": name,
+        "n_vertices": mesh.n_vertices,
+        "n_faces": mesh.n_faces,
+        "mesh_scale": scale,
+        "centroid_shift": centroid.tolist(),
+        "volume": mesh.volume,
+        "z_wall": float(mesh.vertices[:, 2].max()),
+        "quality": q,
+        "obtuse_fraction": q["obtuse_fraction"],
+        "core": float(defects.core[0]) if len(defects) else 0.0,
+        "snap_distance_max": float(snap_dist.max()),
+    })
+    mesh = Mesh(mesh.vertices, mesh.faces, validate=False, meta=dict(meta))
+    return Template(name, mesh, defects, idx, meta)
+
+
+def sphere(n_vertices=10242, core=DEFAULT_CORE):
+    """Unit-volume sphere template with the icosahedral defect layout.
+
+    Parameters
+    ----------
+    n_vertices : int
+        ``10 * 4**k + 2`` gives the geodesic icosphere aligned with the
+        icosahedron (face normal to +z); other counts a Fibonacci sphere.
+    core : float
+        Gaussian core size of the defects, units of R.
+
+    Returns
+    -------
+    Template
+    """
+    n = _check_n(n_vertices)
+    core = _check_core(core)
+    u, f, level = rnd.sphere_points(n)
+    meta = {"shape": "sphere", "level": level, "construction": "icosphere" if level is not None else "fibonacci"}
+    return _finish("sphere", u, f, icosahedral_defects(core), meta)
+
+
+def icosahedron(n_vertices=10242, rounding=ICOSAHEDRON_ROUNDING, core=DEFAULT_CORE):
+    """Rounded icosahedron template (Minkowski sum of an icosahedron and a ball).
+
+    Parameters
+    ----------
+    n_vertices : int
+    rounding : float
+        Ball radius ``rho`` at R = 1, in (0, 1).
+    core : float
+
+    Returns
+    -------
+    Template
+        ``meta`` holds ``rounding``, ``rounding_before_scaling`` (rho relative to
+        the sharp icosahedron, before rounding, of volume 4 pi / 3: the shape is
+        that icosahedron with its edges rounded off at this radius, then scaled
+        to R = 1), ``edge`` (core edge), ``bounding_edge``, and the Steiner
+        closed forms under ``steiner``.
+    """
+    n = _check_n(n_vertices)
+    core = _check_core(core)
+    try:
+        c = rnd.icosahedron_core(rounding)
+    except ValueError as e:
+        raise TemplateError(str(e)) from None
+    rho = float(rounding)
+    x, f, level = rnd.mesh_offset_surface(c["vertices"], c["faces"], rho, n, **_ICO_MESHING)
+    v0, _, _ = sharp_icosahedron()
+    e0 = float(np.linalg.norm(v0[0] - v0[np.argsort(np.linalg.norm(v0 - v0[0], axis=1))[1]]))
+    lam = c["bounding_edge"] / e0
+    meta = {"shape": "icosahedron", "level": level, "construction": "minkowski_offset",
+            "rounding": rho, "rounding_before_scaling": rho / lam, "scale_from_sharp": 1.0 / lam,
+            "edge": c["edge"], "bounding_edge": c["bounding_edge"],
+            "bounding_edge_before_scaling": e0, "steiner": c["steiner"], "meshing": dict(_ICO_MESHING)}
+    return _finish("icosahedron", x, f, icosahedral_defects(core), meta)
+
+
+def platelet(n_vertices=10242, rounding=PLATELET_ROUNDING, aspect=PLATELET_ASPECT, core=DEFAULT_CORE):
+    """Rounded hexagonal platelet template.
+
+    Parameters
+    ----------
+    n_vertices : int
+    rounding : float
+        Rounding radius ``rho`` at R = 1, ``0 < rho <= h / 2``.
+    aspect : float
+        ``h / s`` of the sharp prism before rounding (SPEC's nominal value is
+        0.1; the default is the Table 1 calibration).
+    core : float
+
+    Returns
+    -------
+    Template
+        ``meta`` holds ``rounding``, ``rounding_before_scaling`` (relative to the
+        sharp prism of volume 4 pi / 3 and the same aspect), ``side``/``height``
+        of the sharp prism before (``*_before_scaling``) and after scaling,
+        ``core_side``/``core_height`` and ``steiner``.
+    """
+    n = _check_n(n_vertices)
+    core = _check_core(core)
+    try:
+        c = rnd.prism_core(rounding, aspect)
+    except ValueError as e:
+        raise TemplateError(str(e)) from None
+    rho = float(rounding)
+    aspect = float(aspect)
+    x, f, level = rnd.mesh_offset_surface(c["vertices"], c["faces"], rho, n, **_PLATELET_MESHING)
+    s0 = prism_side_for_unit_volume(aspect)
+    lam = c["side"] / s0
+    meta = {"shape": "platelet", "level": level, "construction": "rounded_prism",
+            "rounding": rho, "rounding_before_scaling": rho / lam, "scale_from_sharp": 1.0 / lam,
+            "aspect": aspect, "side": c["side"], "height": c["height"],
+            "side_before_scaling": s0, "height_before_scaling": aspect * s0,
+            "core_side": float(c["core_side"]), "core_height": float(c["core_height"]),
+            "flat_core": c["flat"], "steiner": c["steiner"], "meshing": dict(_PLATELET_MESHING)}
+    return _finish("platelet", x, f, platelet_defects(aspect, core), meta)
+
+
+_BUILDERS = {"sphere": sphere, "icosahedron": icosahedron, "platelet": platelet}
+
+
+def make_template(name, **kw):
+    """Build template ``name`` ("sphere", "icosahedron" or "platelet") with keyword arguments."""
+    if not isinstance(name, str) or name.lower() not in _BUILDERS:
+        raise TemplateError(f"unknown template {name!r}; choose one of {', '.join(TEMPLATE_NAMES)}")
+    fn = _BUILDERS[name.lower()]
+    import inspect
+
+    allowed = set(inspect.signature(fn).parameters)
+    bad = sorted(set(kw) - allowed)
+    if bad:
+        raise TemplateError(f"template {name!r} takes {sorted(allowed)}, got unexpected {bad}")
+    return fn(**kw)
