@@ -1,0 +1,79 @@
+"""Off-screen pictures of a surface coloured by a per-vertex field (pyvista).
+
+No display is needed: pyvista renders off screen (EGL/OSMesa as VTK finds it).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["render_field", "to_polydata"]
+
+
+def _quiet_vtk():
+    try:
+        import vtk
+
+        vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_ERROR)
+        vtk.vtkObject.GlobalWarningDisplayOff()
+    except Exception:  # pragma: no cover - logging only
+        pass
+
+
+def to_polydata(vertices, faces, point_data=None):
+    """A pyvista.PolyData of the triangle mesh with optional point data."""
+    import pyvista as pv
+
+    f = np.asarray(faces, dtype=np.int64)
+    cells = np.column_stack([np.full(len(f), 3, dtype=np.int64), f]).ravel()
+    poly = pv.PolyData(np.asarray(vertices, dtype=np.float64), cells)
+    for k, a in (point_data or {}).items():
+        poly.point_data[k] = np.asarray(a)
+    return poly
+
+
+def render_field(path, vertices, faces, values, *, label="", title=None, cmap="viridis", clim=None,
+                 view="iso", window_size=(900, 800), overwrite=False, log_scale=False):
+    """Write a PNG of the surface coloured by ``values``.
+
+    Parameters
+    ----------
+    path : path-like
+        Output PNG (refuses to overwrite unless ``overwrite``).
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    values : (n,) float64
+        Per-vertex field.
+    label : str
+        Colour-bar title (include units).
+    view : {"iso", "top", "side"}
+    """
+    import pyvista as pv
+
+    _quiet_vtk()
+    path = os.fspath(path)
+    if os.path.exists(path) and not overwrite:
+        raise FileExistsError(f"refusing to overwrite existing file {path}")
+    vals = np.asarray(values, dtype=np.float64)
+    if vals.shape != (len(vertices),):
+        raise ValueError(f"values must have shape ({len(vertices)},), got {vals.shape}")
+    poly = to_polydata(vertices, faces, {label or "value": vals})
+    pl = pv.Plotter(off_screen=True, window_size=list(window_size))
+    pl.set_background("white")
+    pl.add_mesh(poly, scalars=label or "value", cmap=cmap, clim=clim, smooth_shading=True, log_scale=log_scale,
+                scalar_bar_args={"title": label, "color": "black", "vertical": True,
+                                 "title_font_size": 20, "label_font_size": 16, "fmt": "%.3g"})
+    if title:
+        pl.add_text(title, font_size=14, color="black")
+    if view == "top":
+        pl.view_xy()
+    elif view == "side":
+        pl.view_xz()
+    else:
+        pl.camera_position = "iso"
+    tmp = path + ".tmp.png"
+    pl.screenshot(tmp)
+    pl.close()
+    os.replace(tmp, path)
+    return path

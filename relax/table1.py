@@ -1,0 +1,165 @@
+"""Table 1 of the paper, computed from our templates or from any mesh.
+
+Rows are plain dicts in the format of ``scripts/table1.py --json``::
+
+    {"E_W": ..., "E_H": ..., "E_C": ..., "E_S": ..., "E_G": ..., "Phi": ..., "vertices": ...,
+     "E_H_signed": ..., "E_H_paper": ..., "stats": {...}}
+
+``E_H`` follows the requested convention; both conventions are always given
+too.  Energy tables (:mod:`relax.tables`) read this format directly.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import geometry as geo
+from .defects import Defects, read_defects, snap_to_vertices
+from .energy.spontaneous import spontaneous_curvature_energy
+from .energy.total import CONVENTIONS, energy_terms, normalise_to_unit_radius
+from .io import read_mesh
+from .tables import SHAPES
+
+__all__ = ["mesh_statistics", "table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
+
+#: Finest default template resolution (Table 1 calibration), see shapes.templates.
+DEFAULT_VERTICES = 40962
+
+
+def mesh_statistics(vertices, faces):
+    """Triangle-quality numbers of a mesh.
+
+    Returns
+    -------
+    dict
+        ``vertices``, ``faces``, ``obtuse_fraction`` (faces with an angle above
+        90 degrees), ``min_angle_deg``, ``edge_min``, ``edge_mean``, ``edge_max``
+        (at the mesh's own scale).
+    """
+    cot = geo.cotangents(vertices, faces)
+    f = np.asarray(faces)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    lengths = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+    return {
+        "vertices": int(len(vertices)),
+        "faces": int(len(f)),
+        "obtuse_fraction": float(np.mean((cot < 0).any(axis=1))),
+        "min_angle_deg": float(np.degrees(np.arctan2(1.0, cot.max()))),
+        "edge_min": float(lengths.min()),
+        "edge_mean": float(lengths.mean()),
+        "edge_max": float(lengths.max()),
+    }
+
+
+def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention="signed", phi=None,
+              keep_stress=False):
+    """All Table 1 numbers of one mesh (scaled to R = 1), both E_H conventions.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    defects : Defects, optional
+    defect_vertices : (k,) int64, optional
+    convention : {"signed", "paper"}
+        Which E_H goes into the ``E_H`` key.
+    phi : float, optional
+        Screening flux (default optimal).
+    keep_stress : bool
+        Add the stress solution on the R = 1 mesh under ``stress`` (not JSON-able).
+    """
+    if convention not in CONVENTIONS:
+        raise ValueError(f"unknown E_H convention {convention!r}; use one of {CONVENTIONS}")
+    terms = energy_terms(vertices, faces, defects, defect_vertices, convention="signed", phi=phi)
+    v1, _ = normalise_to_unit_radius(vertices, faces)
+    paper = spontaneous_curvature_energy(v1, faces, convention="paper")
+    row = {k: float(terms[k]) for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
+    row["E_H_signed"] = row["E_H"]
+    row["E_H_paper"] = float(paper)
+    row["E_H_edges"] = 4.0 * geo.integrated_mean_curvature_edges(v1, faces)
+    if convention == "paper":
+        row["E_H"] = row["E_H_paper"]
+    row["Phi"] = float(terms["Phi"])
+    row["vertices"] = int(len(vertices))
+    row["R_input"] = float(terms["R"])
+    row["stats"] = mesh_statistics(v1, faces)
+    if keep_stress:
+        row["stress"] = terms["stress"]
+    return row
+
+
+def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi=None, keep=False):
+    """Table 1 from the three templates at one resolution.
+
+    Parameters
+    ----------
+    vertices : int
+        Template vertex count (see :func:`shapes.templates.make_template`).
+    convention : {"signed", "paper"}
+    core : float
+        Gaussian core size of every defect, units of R (0: point charges).
+    keep : bool
+        Also keep each template under ``row["template_object"]`` and its stress
+        solution under ``row["stress"]`` (for writing fields; not JSON-able).
+
+    Returns
+    -------
+    dict
+        ``{"sphere": row, "icosahedron": row, "platelet": row, "convention": ..., "core": ...}``
+        with each row as in :func:`table_row` plus ``template`` (its metadata).
+    """
+    from shapes.templates import make_template
+
+    out = {}
+    for name in SHAPES:
+        t = make_template(name, n_vertices=vertices, core=core)
+        row = table_row(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices,
+                        convention=convention, phi=phi, keep_stress=keep)
+        row["template"] = dict(t.meta)
+        if keep:
+            row["template_object"] = t
+        out[name] = row
+    out["convention"] = convention
+    out["core"] = float(core)
+    return out
+
+
+def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, phi=None):
+    """Table 1 numbers of one external mesh.
+
+    Parameters
+    ----------
+    mesh_path : path
+        Any closed triangle surface meshio reads.
+    defects_path : path, optional
+        Defect file (authors' or ours).  Default: the icosahedral layout of
+        SPEC.md (12 disclinations + 20 sinks), snapped by direction.
+    core : float, optional
+        Override every defect's core size (units of R).
+
+    Returns
+    -------
+    row : dict
+        As :func:`table_row`, plus ``mesh``, ``defects``, ``flipped``.
+    mesh : relax.mesh.Mesh
+    defects : Defects
+    defect_vertices : (k,) int64
+    """
+    mesh = read_mesh(mesh_path)
+    if defects_path is not None:
+        defects = read_defects(defects_path)
+        source = str(defects_path)
+    else:
+        from shapes.defects import icosahedral_defects
+
+        defects = icosahedral_defects()
+        source = "icosahedral layout (default)"
+    if core is not None:
+        if not np.isfinite(core) or core < 0:
+            raise ValueError(f"core size must be finite and >= 0, got {core}")
+        defects = defects.with_core(core)
+    v1, _ = normalise_to_unit_radius(mesh.vertices, mesh.faces)
+    dv = snap_to_vertices(defects.positions, v1, center=np.zeros(3))
+    row = table_row(mesh.vertices, mesh.faces, defects, dv, convention=convention, phi=phi,
+                    keep_stress=True)
+    row.update(mesh=str(mesh_path), defects=source, flipped=bool(mesh.flipped))
+    return row, mesh, defects, dv
