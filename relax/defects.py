@@ -127,6 +127,7 @@ def snap_to_vertices(positions, vertices, center=None):
     Returns
     -------
     (k,) int64
+        Exact ties (to 1e-12 in the cosine) go to the lowest vertex index.
     """
     v = np.asarray(vertices, dtype=np.float64)
     c = v.mean(axis=0) if center is None else np.asarray(center, dtype=np.float64)
@@ -134,7 +135,10 @@ def snap_to_vertices(positions, vertices, center=None):
     d /= np.linalg.norm(d, axis=1)[:, None]
     p = np.asarray(positions, dtype=np.float64) - c
     p /= np.linalg.norm(p, axis=1)[:, None]
-    return np.argmax(p @ d.T, axis=1).astype(np.int64)
+    # round before argmax so that exact ties (a sink equidistant from three
+    # vertices of a symmetric mesh) go to the lowest index, not to round-off
+    cos = np.round(p @ d.T, 12)
+    return np.argmax(cos, axis=1).astype(np.int64)
 
 
 def _parse_rows(rows, source):

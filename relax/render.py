@@ -46,7 +46,8 @@ def render_field(path, vertices, faces, values, *, label="", title=None, cmap="v
     values : (n,) float64
         Per-vertex field.
     label : str
-        Colour-bar title (include units).
+        Colour-bar title (include units).  VTK's default font has no Greek
+        letters: write ``sigma^2``, not the symbol.
     view : {"iso", "top", "side"}
     """
     import pyvista as pv
@@ -62,8 +63,9 @@ def render_field(path, vertices, faces, values, *, label="", title=None, cmap="v
     pl = pv.Plotter(off_screen=True, window_size=list(window_size))
     pl.set_background("white")
     pl.add_mesh(poly, scalars=label or "value", cmap=cmap, clim=clim, smooth_shading=True, log_scale=log_scale,
-                scalar_bar_args={"title": label, "color": "black", "vertical": True,
-                                 "title_font_size": 20, "label_font_size": 16, "fmt": "%.3g"})
+                scalar_bar_args={"title": label, "color": "black", "vertical": False,
+                                 "position_x": 0.2, "position_y": 0.04, "width": 0.6, "height": 0.08,
+                                 "title_font_size": 18, "label_font_size": 15, "fmt": "%.2g"})
     if title:
         pl.add_text(title, font_size=14, color="black")
     if view == "top":

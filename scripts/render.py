@@ -33,9 +33,11 @@ def main(argv=None):
         v, f = t.mesh.vertices, t.mesh.faces
         res = solve_stress(v, f, t.defects, t.defect_vertices)
         out = args.out / f"sigma2_{name}.png"
+        s2 = res.sigma**2
         try:
-            render_field(out, v, f, res.sigma**2, label="σ² (dimensionless)",
-                         title=f"{name}: σ², Φ* = {res.phi:.3f}, r0 = {args.core}", cmap="inferno",
+            render_field(out, v, f, s2, label="sigma^2 (dimensionless, log scale)",
+                         title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}, core r0 = {args.core} R",
+                         cmap="inferno", clim=(s2.max() * 1e-4, s2.max()), log_scale=True,
                          overwrite=args.overwrite)
         except FileExistsError as exc:
             print(f"error: {exc} (use --overwrite)", file=sys.stderr)
