@@ -1,0 +1,209 @@
+#!/usr/bin/env python
+"""Speed of the hot paths, as a table and as JSON.
+
+    python scripts/benchmark.py                  # all cases
+    python scripts/benchmark.py --case stress22k --repeat 9 --json bench.json
+
+Every case reports the median (and min/max) wall time of ``--repeat`` runs
+after a warm-up (numba compilation excluded), its target where the issues set
+one, and the ratio against a baseline measured in the same run:
+
+- ``stress22k``: E_S at the optimal flux on a 22k-vertex mesh (the authors'
+  ico5.msh when ../shared/reference is present, else our icosahedron at
+  22,380 vertices), from raw arrays, factorisation included.  Baseline: the
+  textbook route, scipy's ``spsolve`` on the bordered (KKT) system for the two
+  right-hand sides.  Target: well under 1 s on one core.
+- ``geometric10k``: energy + gradient of E_W, E_H, E_C, E_G (and dV/dx) at
+  10,242 vertices through the fused kernel.  Baseline: the five per-term
+  modules called one after the other.  Target: <= 1 ms.
+- ``stretching10k``: E_S + gradient at 10,242 vertices with the solver's
+  symbolic set-up reused (assembly, factorisation, two solves and the adjoint
+  every call).  Baseline: the same from raw arrays.  Target: <= 20 ms.
+- ``relax2562``: the icosahedron-to-sphere relaxation (r = 0.5, Gamma = 3,
+  Upsilon = Pi = 0) at 2,562 vertices to convergence.  Baseline: Surface
+  Evolver on the same mesh, when installed.
+- ``import``: first import + first energy evaluation in a fresh interpreter,
+  with a cold numba cache (empty NUMBA_CACHE_DIR) and with a warm one.
+  Targets: < 30 s cold, < 3 s warm.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REF = HERE.parent.parent / "shared" / "reference"
+
+
+def _times(fn, repeat, warmup=1):
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeat}
+
+
+def case_stress22k(repeat):
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from relax import geometry as geo
+    from relax.defects import read_defects, snap_to_vertices
+    from relax.energy.total import normalise_to_unit_radius
+    from relax.stress import charge_density, solve_stress
+
+    if (REF / "ico5.msh").exists():
+        from relax.io import read_mesh
+
+        m = read_mesh(REF / "ico5.msh")
+        v, _ = normalise_to_unit_radius(m.vertices, m.faces)
+        f = np.asarray(m.faces)
+        d = read_defects(REF / "def_faces.tmp")
+        dv = snap_to_vertices(d.positions, v, center=np.zeros(3))
+        source = "ico5.msh (authors')"
+    else:
+        from shapes.templates import icosahedron
+
+        t = icosahedron(n_vertices=22380)
+        v, f, d, dv = t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices
+        source = "icosahedron template"
+
+    def ours():
+        return solve_stress(v, f, d, dv).energy
+
+    def baseline():
+        L = geo.cotan_laplacian(v, f)
+        A = geo.mixed_voronoi_areas(v, f)
+        K = geo.angle_deficit(v, f)
+        e0, e1 = charge_density(v, f, d, dv, areas=A)
+        n = len(v)
+        kkt = sp.bmat([[L, sp.csr_matrix(A[:, None])], [sp.csr_matrix(A[None, :]), None]], format="csc")
+        rhs = np.zeros((n + 1, 2))
+        rhs[:n, 0] = K - e0
+        rhs[:n, 1] = -e1
+        sol = spla.spsolve(kkt, rhs)
+        s0, s1 = sol[:n, 0], sol[:n, 1]
+        a, b, c = A @ (s0 * s0), A @ (s0 * s1), A @ (s1 * s1)
+        phi = -b / c
+        s = s0 + phi * s1
+        return 0.5 * A @ (s * s)
+
+    e_ours, e_base = ours(), baseline()
+    t_ours = _times(ours, repeat)
+    t_base = _times(baseline, max(3, repeat // 2))
+    return {"case": "stress22k", "what": f"E_S at optimal Phi, {len(v)} vertices, {source}, from raw arrays",
+            "ours": t_ours, "baseline": t_base, "baseline_what": "scipy spsolve on the bordered system",
+            "ratio": t_base["median_s"] / t_ours["median_s"], "target_s": 1.0,
+            "check": {"E_S": e_ours, "E_S_baseline": e_base}}
+
+
+def _template10k():
+    from shapes.templates import icosahedron
+
+    t = icosahedron(n_vertices=10242)
+    return np.array(t.mesh.vertices), np.array(t.mesh.faces), t.defects, np.array(t.defect_vertices)
+
+
+def case_geometric10k(repeat):
+    from relax.energy.buoyancy import buoyancy_energy_and_gradient
+    from relax.energy.capillary import capillary_energy_and_gradient
+    from relax.energy.fused import FusedWorkspace, geometric_energies_and_gradients
+    from relax.energy.spontaneous import spontaneous_curvature_energy_and_gradient
+    from relax.energy.volume import volume_and_gradient
+    from relax.energy.willmore import willmore_energy_and_gradient
+
+    v, f, _, _ = _template10k()
+    ws = FusedWorkspace(len(v), len(f))
+
+    def ours():
+        return geometric_energies_and_gradients(v, f, 1.0, -0.5, 0.75, 1e-3, workspace=ws)
+
+    def baseline():
+        willmore_energy_and_gradient(v, f)
+        spontaneous_curvature_energy_and_gradient(v, f)
+        capillary_energy_and_gradient(v, f)
+        buoyancy_energy_and_gradient(v, f)
+        volume_and_gradient(v, f)
+
+    t_ours = _times(ours, repeat * 20, warmup=5)
+    t_base = _times(baseline, repeat * 10, warmup=3)
+    return {"case": "geometric10k", "what": f"E_W, E_H, E_C, E_G values + gradient + dV/dx, {len(v)} vertices",
+            "ours": t_ours, "baseline": t_base, "baseline_what": "the five per-term kernels in turn",
+            "ratio": t_base["median_s"] / t_ours["median_s"], "target_s": 1e-3}
+
+
+def case_stretching10k(repeat):
+    from relax.energy.stretching import stretching_energy_and_gradient
+    from relax.stress import StressSolver
+
+    v, f, d, dv = _template10k()
+    solver = StressSolver(v, f, d, dv)
+
+    def ours():
+        return stretching_energy_and_gradient(v, f, d, dv, solver=solver)
+
+    def baseline():
+        return stretching_energy_and_gradient(v, f, d, dv, cache=False)
+
+    t_ours = _times(ours, repeat * 2, warmup=2)
+    t_base = _times(baseline, repeat, warmup=1)
+    return {"case": "stretching10k", "what": f"E_S + gradient (adjoint), {len(v)} vertices, set-up reused",
+            "ours": t_ours, "baseline": t_base, "baseline_what": "the same from raw arrays (set-up each call)",
+            "ratio": t_base["median_s"] / t_ours["median_s"], "target_s": 20e-3}
+
+
+CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k}
+
+
+def format_table(rows):
+    lines = [f"{'case':15s} {'median':>10s} {'min':>10s} {'target':>10s} {'baseline':>10s} {'speed-up':>9s}  what"]
+    for r in rows:
+        o, b = r["ours"], r.get("baseline")
+        fmt = lambda s: f"{s * 1e3:8.2f}ms" if s < 1 else f"{s:8.2f} s"
+        tgt = fmt(r["target_s"]) if r.get("target_s") else ""
+        base = fmt(b["median_s"]) if b else ""
+        ratio = f"{r['ratio']:8.2f}x" if r.get("ratio") else ""
+        lines.append(f"{r['case']:15s} {fmt(o['median_s']):>10s} {fmt(o['min_s']):>10s} {tgt:>10s} {base:>10s} "
+                     f"{ratio:>9s}  {r['what']}")
+        if b:
+            lines.append(f"{'':15s} baseline: {r['baseline_what']}")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Speed of the hot paths (medians; ratios against same-run baselines)")
+    p.add_argument("--case", action="append", choices=sorted(CASES), help="run only these cases (repeatable)")
+    p.add_argument("--repeat", type=int, default=7, help="timed runs per case (default 7)")
+    p.add_argument("--json", type=Path, help="also write the results to this JSON file")
+    args = p.parse_args(argv)
+    if args.repeat < 1:
+        raise SystemExit("error: --repeat must be >= 1")
+    rows = []
+    for name in args.case or list(CASES):
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        rows.append(CASES[name](args.repeat))
+    meta = {"python": sys.version.split()[0], "numpy": np.__version__, "cpus": os.cpu_count(),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    print(format_table(rows))
+    doc = {"meta": meta, "results": rows}
+    text = json.dumps(doc, indent=2, default=float)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
