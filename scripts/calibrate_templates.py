@@ -1,16 +1,29 @@
-"""How the default roundings of the icosahedron and platelet templates were found.
+"""How the default shape parameters of the icosahedron and platelet templates were found.
 
 1. Closed-form (Steiner) values of E_W, E_C, E_G across the rounding family,
-   against Table 1.
-2. The optimum: least squares in the relative residuals of E_W, E_C, E_G
-   (equal weights).  Icosahedron: one parameter (rounding).  Platelet: the
-   rounded prism of SPEC's nominal aspect 0.1 (one parameter), the
-   flat-hexagon offset (rounding = h/2), and the two-parameter family
-   (aspect, rounding).
-3. The mesh check of the defaults at the finest resolution (both E_H
-   conventions are printed; E_H is not calibrated).
+   against Table 1, and the closed-form optimum: least squares in the
+   relative residuals of E_W, E_C, E_G (equal weights).  Icosahedron: one
+   parameter (rounding).  Platelet: the rounded prism of SPEC's nominal
+   aspect 0.1 (one parameter), the flat-hexagon offset (rounding = h/2), and
+   the two-parameter family (aspect, rounding).  This step explains the
+   family; its optimum is only the starting point of step 2.
+2. The mesh-level fit that gives the defaults: the same least squares on the
+   mesh values at the finest default resolution (40,962 vertices).  The
+   vertex-based E_W converges only at first order on these offset surfaces
+   (curvature jumps), so at 40,962 vertices it is 2 % (icosahedron) and 4 %
+   (platelet) below its closed form, while E_C and E_G agree to ~1e-4.  Each
+   iteration builds the mesh at the current parameters, measures the
+   mesh/closed-form ratio of E_W, E_C and E_G, multiplies the closed forms by
+   these ratios and re-solves; the ratios barely depend on the parameters, so
+   this fixed point converges in 3 builds per shape (tolerance 2e-5).
+3. The mesh check of the defaults in shapes.templates at the finest
+   resolution, against Table 1 and the closed forms (both E_H conventions
+   are printed; E_H is not calibrated), with mesh quality and build times.
 
-Usage: python scripts/calibrate_templates.py [--n 40962] [--json out.json] [--no-mesh]
+Result (printed by step 2, rounded into shapes.templates): icosahedron
+rounding 0.3461; platelet aspect 0.10659, rounding 0.11544.
+
+Usage: python scripts/calibrate_templates.py [--n 40962] [--json out.json] [--no-mesh] [--no-fit]
 """
 from __future__ import annotations
 
@@ -71,6 +84,73 @@ def platelet_scan():
     return out
 
 
+def build(name, params, n):
+    """Template ``name`` with shape parameters ``params`` (rounding,) or (aspect, rounding)."""
+    if name == "icosahedron":
+        return tp.icosahedron(n_vertices=n, rounding=params[0])
+    return tp.platelet(n_vertices=n, aspect=params[0], rounding=params[1])
+
+
+def closed_form(name, params):
+    if name == "icosahedron":
+        return rnd.icosahedron_core(params[0])["steiner"]
+    return rnd.prism_core(params[1], params[0])["steiner"]
+
+
+def corrected_fit(name, ratio, p0):
+    """Least squares of the relative residuals of ``ratio[k] * closed_form[k]`` against Table 1."""
+    r = np.array([ratio[k] for k in KEYS])
+
+    def res(p):
+        try:
+            st = closed_form(name, p)
+        except ValueError:
+            return np.full(3, 10.0)
+        return r * np.array([st[k] for k in KEYS]) / np.array([TABLE1[name][k] for k in KEYS]) - 1.0
+
+    if name == "icosahedron":
+        lo, hi = [0.05], [0.95]
+    else:
+        lo, hi = [0.05, 0.02], [0.2, 0.3]
+    opt = least_squares(res, p0, bounds=(lo, hi), xtol=1e-14, ftol=1e-14)
+    return [float(x) for x in opt.x], res(opt.x)
+
+
+def mesh_fit(name, p0, n, tol=2e-5, max_builds=5, verbose=True):
+    """Fit the shape parameters on the mesh values at ``n`` vertices (fixed point).
+
+    The mesh values differ from the closed forms mainly in E_W (first-order
+    convergence of the vertex-based Willmore energy on the offset surfaces, a
+    few per cent at 40,962 vertices); E_C and E_G agree to ~1e-3.  Each step
+    builds the mesh at the current parameters, measures the mesh/closed-form
+    ratio of each of E_W, E_C, E_G and re-solves the closed-form least squares
+    with the closed forms multiplied by these ratios.  The ratios vary slowly
+    with the parameters, so the iteration converges in 2-3 builds.
+    """
+    p = [float(x) for x in p0]
+    history = []
+    for _ in range(max_builds):
+        t0 = time.perf_counter()
+        t = build(name, p, n)
+        dt = time.perf_counter() - t0
+        mv = mesh_values(t)
+        st = t.meta["steiner"]
+        ratio = {k: mv[k] / st[k] for k in KEYS}
+        p_new, pred = corrected_fit(name, ratio, p)
+        history.append({"params": list(p), "mesh": {k: mv[k] for k in KEYS}, "ratio": ratio,
+                        "mesh_rel": rel(mv, name).tolist(), "build_seconds": dt, "next": p_new,
+                        "predicted_rel": pred.tolist()})
+        if verbose:
+            print(f"  build at {np.array2string(np.array(p), precision=6)}: mesh {fmt(mv)} rel "
+                  f"{np.array2string(rel(mv, name), precision=4)}  mesh/closed "
+                  f"{np.array2string(np.array([ratio[k] for k in KEYS]), precision=5)}  -> "
+                  f"{np.array2string(np.array(p_new), precision=6)}", flush=True)
+        if max(abs(a - b) for a, b in zip(p_new, p)) < tol:
+            break
+        p = p_new
+    return p, history
+
+
 def mesh_values(t):
     v, f = t.mesh.vertices, t.mesh.faces
     A = g.mixed_voronoi_areas(v, f)
@@ -89,7 +169,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=40962, help="vertices of the mesh check (default 40962)")
     ap.add_argument("--json", help="write the results to this JSON file")
-    ap.add_argument("--no-mesh", action="store_true", help="skip the mesh check")
+    ap.add_argument("--no-mesh", action="store_true", help="skip the mesh-level fit and the mesh check")
+    ap.add_argument("--no-fit", action="store_true", help="skip the mesh-level fit (step 2)")
     args = ap.parse_args(argv)
     res = {}
 
@@ -121,6 +202,22 @@ def main(argv=None):
                        "flat_hexagon": {"aspect": p["flat_opt"][0], "rounding": p["flat_opt"][1],
                                         "steiner": p["flat_opt"][2]}}
 
+    if not (args.no_mesh or args.no_fit):
+        defaults = {"icosahedron": [tp.ICOSAHEDRON_ROUNDING], "platelet": [tp.PLATELET_ASPECT, tp.PLATELET_ROUNDING]}
+        start = {"icosahedron": [r_opt], "platelet": list(p["two_param_opt"])}
+        names = {"icosahedron": "rounding", "platelet": "aspect, rounding"}
+        for name in ("icosahedron", "platelet"):
+            print(f"== {name}: mesh-level fit at {args.n} vertices ({names[name]}), "
+                  f"from the closed-form optimum {np.array2string(np.array(start[name]), precision=6)}")
+            pf, hist = mesh_fit(name, start[name], args.n)
+            last = hist[-1]
+            print(f"  fitted {names[name]} = {np.array2string(np.array(pf), precision=6)} after {len(hist)} builds; "
+                  f"mesh rel at the last build {np.array2string(np.array(last['mesh_rel']), precision=4)}; "
+                  f"closed-form rel {np.array2string(rel(closed_form(name, pf), name), precision=4)}  "
+                  f"(defaults {defaults[name]})")
+            res[name]["mesh_fit"] = {"n_vertices": args.n, "params": pf, "history": hist,
+                                     "closed_form_at_fit": closed_form(name, pf)}
+
     if not args.no_mesh:
         print(f"== mesh check at {args.n} vertices (defaults), vs Table 1")
         res["mesh"] = {}
@@ -130,7 +227,9 @@ def main(argv=None):
             dt = time.perf_counter() - t0
             mv = mesh_values(t)
             ref = TABLE1[name]
-            print(f"  {name:12s} build {dt:5.2f}s  obtuse {t.meta['obtuse_fraction']:.4f}")
+            q = t.meta["quality"]
+            print(f"  {name:12s} build {dt:5.2f}s  obtuse {q['obtuse_fraction']:.4f}  min angle "
+                  f"{q['min_angle_deg']:.1f} deg  shortest edge {q['edge_min']:.4f}")
             for k in ("E_W", "E_H", "E_H_unsigned", "E_H_edges", "E_C", "E_G"):
                 tk = ref["E_H" if k.startswith("E_H") else k]
                 exact = t.meta.get("steiner", {}).get("E_H" if k.startswith("E_H") else k)

@@ -662,8 +662,28 @@ def _distance_to_segments(p, segs):
     return out
 
 
+def _midpoint_subdivide(x, f):
+    """One 4-to-1 midpoint subdivision of a triangle mesh (straight midpoints)."""
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    mid = 0.5 * (x[uniq[:, 0]] + x[uniq[:, 1]])
+    m = len(f)
+    a = inv[:m] + len(x)
+    b = inv[m:2 * m] + len(x)
+    c = inv[2 * m:] + len(x)
+    nf = np.concatenate([
+        np.stack([f[:, 0], a, c], 1),
+        np.stack([f[:, 1], b, a], 1),
+        np.stack([f[:, 2], c, b], 1),
+        np.stack([a, b, c], 1),
+    ])
+    return np.vstack([x, mid]), np.ascontiguousarray(nf, dtype=np.int64)
+
+
 def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0, 1.0, 1.0),
-                        iterations=30, grading=0.0, max_size_ratio=1.0, exponent=4.0):
+                        iterations=30, grading=0.0, max_size_ratio=1.0, exponent=4.0,
+                        base_level=None, refine_iterations=10, rotate_z=0.0):
     """Triangulate the ``rho``-offset surface of a convex polyhedron.
 
     The unit-sphere triangulation of :func:`sphere_points` is stretched by
@@ -675,6 +695,16 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
     rounded parts and grows with the distance ``d`` from them on the flat
     faces as ``min(max_size_ratio, 1 + grading * d / rho)``.
 
+    With ``base_level`` set and ``n_vertices = 10 * 4**k + 2``, ``k >
+    base_level``, the premap and ``iterations`` relaxation steps are done at
+    ``10 * 4**base_level + 2`` vertices only; the relaxed mesh is then refined
+    ``k - base_level`` times by midpoint subdivision (the count stays
+    ``10 * 4**k + 2``), each time reprojected and relaxed for
+    ``refine_iterations`` steps.  Lloyd relaxation removes long-wavelength
+    density errors slowly (the number of steps grows with the resolution), so
+    this coarse-to-fine scheme gives better triangles at high resolution in a
+    fraction of the time of relaxing the finest mesh from the premap.
+
     Parameters
     ----------
     core_vertices : (k, 3) float64
@@ -684,6 +714,15 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
     premap : (3,) float64
     iterations : int
     grading, max_size_ratio, exponent : float
+    base_level : int, optional
+        Coarse-to-fine meshing from this subdivision level (see above).
+    refine_iterations : int
+        Relaxation steps after each refinement.
+    rotate_z : float
+        Rotation of the sphere triangulation about z before the premap,
+        degrees (30 puts the icosphere's six near-equatorial fivefold
+        vertices over the corners of a hexagonal core instead of its edge
+        midpoints, which at 642 vertices avoids slivers on the rim).
 
     Returns
     -------
@@ -692,7 +731,11 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
     faces : (2n - 4, 3) int64
     level : int or None
     """
-    u, f, level = sphere_points(n_vertices)
+    level = subdivision_level(n_vertices)
+    n_base = n_vertices
+    if base_level is not None and level is not None and level > int(base_level):
+        n_base = 10 * 4 ** int(base_level) + 2
+    u, f, _ = sphere_points(n_base)
     cv, cf, nrm, off = _planes(core_vertices, core_faces)
     rho = float(rho)
     segs = _sharp_edges(cv, cf)
@@ -708,8 +751,14 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
             d = _distance_to_segments(q, segs)
             return np.minimum(max_size_ratio, 1.0 + grading * d / rho)
 
+    if rotate_z:
+        t = np.radians(float(rotate_z))
+        u = u @ np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]]).T
     y = u * np.asarray(premap, dtype=np.float64)[None, :]
     x, f = remesh_on_surface(y, f, project, size=size, iterations=iterations, exponent=exponent)
+    while len(x) < int(n_vertices):
+        x, f = _midpoint_subdivide(x, f)
+        x, f = remesh_on_surface(x, f, project, size=size, iterations=refine_iterations, exponent=exponent)
     return x, f, level
 
 
