@@ -13,8 +13,14 @@ Conventions
 - Mean curvature ``H = (k1 + k2) / 2``, positive on a sphere with outward
   normals.  The discrete mean-curvature vector of Meyer et al. (2003) is
   ``Y_i = sum_j (cot a_ij + cot b_ij) (x_i - x_j) = 4 A_i H_i n_i``, so
-  ``|H_i| = |Y_i| / (4 A_i)`` with ``A_i`` the mixed Voronoi area; the sign of
-  ``H_i`` is the sign of ``Y_i . N_i`` with ``N_i`` the area-weighted normal.
+  ``|Y_i| / (4 A_i)`` is the magnitude of the curvature with ``A_i`` the mixed
+  Voronoi area.  The signed ``H_i`` is the projection on the unit
+  area-weighted vertex normal ``u_i = N_i / |N_i|`` (``N_i`` the sum of the
+  face cross products ``(x1 - x0) x (x2 - x0)`` around ``i``):
+  ``H_i = Y_i . u_i / (4 A_i)``.  It equals ``sign(Y_i . N_i) |Y_i| / (4 A_i)``
+  where ``Y_i`` is parallel to ``N_i`` and, unlike that, is continuous where
+  ``Y_i`` is tangential (flat regions, where its sign is noise); ``H_i = 0``
+  where ``N_i = 0``.
 - Gaussian curvature is the angle deficit ``2 pi - sum(angles)`` per vertex
   (an integrated quantity; divide by ``A_i`` for a density).
 """
@@ -275,10 +281,18 @@ def vertex_normals(vertices, faces):
     return N / np.linalg.norm(N, axis=1)[:, None]
 
 
+def _projected_curvature(Y, N):
+    """``Y_i . N_i / |N_i|`` per vertex (0 where ``N_i = 0``)."""
+    nn = np.linalg.norm(N, axis=1)
+    yn = np.einsum("ij,ij->i", Y, N)
+    return np.divide(yn, nn, out=np.zeros_like(yn), where=nn > 0)
+
+
 def mean_curvature(vertices, faces, areas=None):
     """Signed mean curvature per vertex, ``H = (k1 + k2) / 2``, (n,) float64.
 
-    ``|H_i| = |Y_i| / (4 A_i)`` with the sign of ``Y_i . N_i``.
+    ``H_i = Y_i . u_i / (4 A_i)`` with ``u_i`` the unit area-weighted vertex
+    normal (the projection of the mean-curvature vector on the normal).
     """
     v, f = _arrays(vertices, faces)
     cot = _cotangents(v, f)
@@ -287,20 +301,18 @@ def mean_curvature(vertices, faces, areas=None):
         areas = _mixed_areas(v, f, cot, 0.5 * np.linalg.norm(cross, axis=1))
     Y = _mean_curvature_vectors(v, f, cot)
     N = _vertex_normals(len(v), f, cross)
-    sign = np.sign(np.einsum("ij,ij->i", Y, N))
-    return sign * np.linalg.norm(Y, axis=1) / (4.0 * areas)
+    return _projected_curvature(Y, N) / (4.0 * areas)
 
 
 def integrated_mean_curvature_vertex(vertices, faces, signed=True):
-    """``sum_i H_i A_i`` (signed) or ``sum_i |H_i| A_i`` (unsigned)."""
+    """``sum_i H_i A_i = sum_i Y_i . u_i / 4`` (signed) or ``sum_i |Y_i| / 4`` (unsigned)."""
     v, f = _arrays(vertices, faces)
     cot = _cotangents(v, f)
     Y = _mean_curvature_vectors(v, f, cot)
-    mag = np.linalg.norm(Y, axis=1) / 4.0
     if not signed:
-        return float(mag.sum())
+        return float(np.linalg.norm(Y, axis=1).sum() / 4.0)
     N = _vertex_normals(len(v), f, _face_cross(v, f))
-    return float((np.sign(np.einsum("ij,ij->i", Y, N)) * mag).sum())
+    return float(_projected_curvature(Y, N).sum() / 4.0)
 
 
 def edge_wings(faces):

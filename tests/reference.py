@@ -51,16 +51,26 @@ def laplacian_dense(v, f):
 
 
 def mean_curvature(v, f):
-    """Signed H from the dense Laplacian and area-weighted normals."""
+    """Signed H: Y projected on the unit area-weighted normal, over 4 A.
+
+    Y from the dense Laplacian; the normal from the sum of the (unit normal *
+    area) of the faces around each vertex, normalised.
+    """
     L = laplacian_dense(v, f)
     A = mixed_areas(v, f)
     Y = 2 * (L @ v)  # sum_j (cot a + cot b)(x_i - x_j)
     N = np.zeros_like(v)
     for tri in f:
         P = v[tri]
-        N[tri] += np.cross(P[1] - P[0], P[2] - P[0])
-    s = np.sign(np.sum(Y * N, axis=1))
-    return s * np.linalg.norm(Y, axis=1) / (4 * A)
+        c = np.cross(P[1] - P[0], P[2] - P[0])
+        area = 0.5 * np.linalg.norm(c)
+        N[tri] += area * c / np.linalg.norm(c)
+    H = np.zeros(len(v))
+    for i in range(len(v)):
+        norm = np.linalg.norm(N[i])
+        if norm > 0:
+            H[i] = np.dot(Y[i], N[i] / norm) / (4 * A[i])
+    return H
 
 
 def angle_deficit(v, f):

@@ -93,12 +93,13 @@ def willmore(v, f):
 
 
 def spontaneous(v, f, signed=True):
+    """sum_i Y_i . N_i / |N_i| (signed) or sum_i |Y_i| (unsigned)."""
     Y = mean_curvature_vectors(v, f)
-    mag = _norm(Y)
     if not signed:
-        return np.sum(mag)
-    s = np.sign(np.sum(Y * vertex_normals(v, f), axis=1).real)
-    return np.sum(s * mag)
+        return np.sum(_norm(Y))
+    # Y projected on the unit area-weighted normal (analytic: complex-step safe)
+    N = vertex_normals(v, f)
+    return np.sum(np.sum(Y * N, axis=1) / _norm(N))
 
 
 def capillary(v, f):

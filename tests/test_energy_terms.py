@@ -49,6 +49,29 @@ def squashed_sphere(k=2, offset=(0.3, -0.2, 1.5)):
     return v * np.array([1.0, 1.0, 0.3]) + np.array(offset), f
 
 
+def flat_cap(k=3, z_cap=0.6, rel_noise=1e-3, seed=0):
+    """Icosphere with the cap ``z > z_cap`` flattened onto the plane ``z = z_cap``.
+
+    With ``rel_noise`` times the mean edge length of Gaussian noise.  On the
+    flat patch ``Y_i`` is ~0 and ``Y_i . N_i`` has either sign (rounding noise
+    when ``rel_noise == 0``): the old ``sign(Y.N) |Y|`` was discontinuous there.
+    """
+    v, f = icosphere(k)
+    v[v[:, 2] > z_cap, 2] = z_cap
+    h = np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1).mean()
+    return v + rel_noise * h * np.random.default_rng(seed).normal(size=v.shape), f
+
+
+def noisy_box(subdivisions=2, rel_noise=1e-3, seed=0):
+    """Subdivided box (six exactly flat faces, right-angled triangles) plus noise."""
+    b = trimesh.creation.box(extents=(1.0, 1.5, 0.8))
+    for _ in range(subdivisions):
+        b = b.subdivide()
+    v, f = np.array(b.vertices, dtype=np.float64), np.array(b.faces, dtype=np.int64)
+    h = np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1).mean()
+    return v + rel_noise * h * np.random.default_rng(seed).normal(size=v.shape), f
+
+
 def _fixed_wall(fun):
     return lambda v, f: fun(v, f, z_wall=0.9)
 
@@ -63,7 +86,7 @@ TERMS_GRAD = [
 ]
 IDS = [t[0] for t in TERMS_GRAD]
 
-MESHES = {"noisy_sphere": noisy_sphere, "squashed_sphere": squashed_sphere}
+MESHES = {"noisy_sphere": noisy_sphere, "squashed_sphere": squashed_sphere, "flat_cap": flat_cap}
 
 
 def _central_fd(value, v, f, d, h):
@@ -121,8 +144,26 @@ def test_noisy_mesh_has_stable_signs():
     Y = geometry.mean_curvature_vectors(v, f)
     N = geometry.vertex_normals(v, f)
     cos = np.einsum("ij,ij->i", Y, N) / np.linalg.norm(Y, axis=1)
-    assert cos.min() > 0.5     # sign(Y.N) cannot flip within a FD step
+    assert cos.min() > 0.5     # a mesh on which even sign(Y.N) |Y| was smooth
     assert np.abs(v - icosphere(2)[0]).max() > 1e-3
+
+
+@pytest.mark.parametrize("rel_noise", [0.0, 1e-3])
+def test_flat_cap_mesh_flips_signs(rel_noise):
+    v, f = flat_cap(rel_noise=rel_noise)
+    cap = np.flatnonzero(np.abs(v[:, 2] - 0.6) < 1e-2)
+    assert len(cap) > 50
+    Y = geometry.mean_curvature_vectors(v, f)
+    N = geometry.vertex_normals(v, f)
+    yn = np.einsum("ij,ij->i", Y, N)[cap]
+    if rel_noise == 0.0:
+        # exactly flat: Y.N = 0 and Y ~ rounding, where sign(Y.N) |Y| has its kink
+        assert (yn == 0.0).sum() > 20
+    else:
+        # Y.N takes both signs on the flat patch, so sign(Y.N) |Y| would jump
+        assert (yn > 0).sum() > 5 and (yn < 0).sum() > 5
+    # no vertex near a mixed-area branch switch within a FD step
+    assert np.abs(geometry.cotangents(v, f)).min() > 1e-2
 
 
 @pytest.mark.parametrize("mesh", list(MESHES))
@@ -142,6 +183,53 @@ def test_gradient_finite_differences(name, value, value_grad, mesh):
     assert worst <= 1e-6, worst
 
 
+FLAT = {
+    "flat_cap_exact": lambda: flat_cap(rel_noise=0.0),
+    "flat_cap_noisy": lambda: flat_cap(rel_noise=1e-3),
+    "flat_cap_tiny_noise": lambda: flat_cap(rel_noise=1e-7),
+    "box_noisy": noisy_box,
+}
+
+
+@pytest.mark.parametrize("mesh", list(FLAT))
+def test_spontaneous_gradient_on_flat_patches(mesh):
+    # the signed E_H is smooth through the sign changes of Y.N on flat patches
+    v, f = FLAT[mesh]()
+    e, g = spontaneous_curvature_energy_and_gradient(v, f)
+    assert e == pytest.approx(spontaneous_curvature_energy(v, f), rel=1e-13)
+    rng = np.random.default_rng(1234)
+    worst = 0.0
+    for _ in range(5):
+        d = rng.normal(size=v.shape)
+        fd = _central_fd(spontaneous_curvature_energy, v, f, d, 1e-6)
+        an = float(np.sum(g * d))
+        worst = max(worst, abs(fd - an) / max(abs(fd), abs(an)))
+    assert worst <= 1e-6, worst
+    # and the fused kernel carries the same gradient
+    w = np.array([0.0, 1.0, 0.0, 0.0])
+    values, gf, _ = geometric_energies_and_gradients(v, f, *w)
+    assert values[1] == pytest.approx(e, rel=1e-13)
+    np.testing.assert_allclose(gf, g, atol=1e-13 * np.abs(g).max())
+
+
+def test_spontaneous_is_continuous_through_a_flat_vertex():
+    # push one vertex of the exactly flat cap through the plane of its neighbours
+    v, f = flat_cap(rel_noise=0.0)
+    i = int(np.flatnonzero(np.abs(v[:, 2] - 0.6) < 1e-12)[0])
+    E = []
+    for dz in (-1e-9, 1e-9):
+        w = v.copy()
+        w[i, 2] += dz
+        E.append(spontaneous_curvature_energy(w, f))
+    assert abs(E[1] - E[0]) < 1e-12
+    # the projection equals the old signed magnitude where Y is parallel to N
+    w = v.copy()
+    w[i, 2] += 1e-3
+    Y = geometry.mean_curvature_vectors(w, f)[i]
+    N = geometry.vertex_normals(w, f)[i]
+    assert abs(abs(Y @ N) - np.linalg.norm(Y)) < 1e-6 * np.linalg.norm(Y)
+
+
 REF = [
     ("willmore", ref.willmore, willmore_energy_and_gradient, {}),
     ("spontaneous", ref.spontaneous, spontaneous_curvature_energy_and_gradient, {}),
@@ -152,13 +240,15 @@ REF = [
 ]
 
 
-@pytest.mark.parametrize("mesh", ["noisy", "squashed"])
+@pytest.mark.parametrize("mesh", ["noisy", "squashed", "flat_cap"])
 @pytest.mark.parametrize("name, ref_value, value_grad, kw", REF, ids=[r[0] for r in REF])
 def test_against_numpy_reference(name, ref_value, value_grad, kw, mesh):
     if mesh == "noisy":
         v, f = noisy_sphere(k=1, rel_noise=0.05, seed=3)
-    else:
+    elif mesh == "squashed":
         v, f = squashed_sphere(k=1, offset=(0.1, 0.2, -0.3))
+    else:
+        v, f = flat_cap(k=2, z_cap=0.5, rel_noise=1e-3, seed=4)
     e, g = value_grad(v, f, **kw)
     assert e == pytest.approx(float(ref_value(v, f, **kw)), rel=1e-12)
     g_ref = ref.complex_step_gradient(ref_value, v, f, **kw)
@@ -282,7 +372,10 @@ def test_values_match_geometry(mesh):
     v, f = MESHES[mesh]()
     H = geometry.mean_curvature(v, f)
     A = geometry.mixed_voronoi_areas(v, f)
-    assert willmore_energy(v, f) == pytest.approx(2 * np.sum(H**2 * A), rel=1e-13)
+    Y = geometry.mean_curvature_vectors(v, f)
+    # E_W uses |Y|, signed H only the normal part of Y
+    assert willmore_energy(v, f) == pytest.approx(np.sum(np.sum(Y * Y, axis=1) / (8 * A)), rel=1e-13)
+    assert 2 * np.sum(H**2 * A) <= willmore_energy(v, f) * (1 + 1e-13)
     assert spontaneous_curvature_energy(v, f) == pytest.approx(4 * np.sum(H * A), rel=1e-13)
     assert spontaneous_curvature_energy(v, f) == pytest.approx(
         4 * geometry.integrated_mean_curvature_vertex(v, f, signed=True), rel=1e-13)
@@ -304,7 +397,13 @@ def test_paper_convention_differs_where_curvature_is_negative():
     signed = spontaneous_curvature_energy(v, f)
     paper = spontaneous_curvature_energy(v, f, convention="paper")
     A = geometry.mixed_voronoi_areas(v, f)
-    assert paper - signed == pytest.approx(8 * np.sum(np.abs(H[H < 0]) * A[H < 0]), rel=1e-12)
+    Y = geometry.mean_curvature_vectors(v, f)
+    # paper - signed = sum_i (|Y_i| - Y_i . u_i) >= 2 sum_{H_i < 0} |Y_i| >= 8 sum_{H_i < 0} |H_i| A_i
+    assert paper - signed == pytest.approx(np.sum(np.linalg.norm(Y, axis=1) - 4 * H * A), rel=1e-12)
+    neg = 8 * np.sum(np.abs(H[H < 0]) * A[H < 0])
+    assert neg <= paper - signed
+    # most of it is the dimple: Y is nearly normal there
+    assert paper - signed == pytest.approx(neg, rel=0.2)
 
 
 def test_unknown_convention_raises():

@@ -10,11 +10,13 @@ volume gradient from
    mean-curvature vectors ``Y``, area-weighted normals, total area, and, if
    asked, volume and buoyancy moments;
 2. one pass over vertices (:func:`_vertex_pass`): values of E_W and signed
-   E_H, the adjoints ``dE/dY_i`` and ``dE/dA_i``, and the (purely local)
-   buoyancy gradient;
+   E_H, the adjoints ``dE/dY_i``, ``dE/dA_i`` and ``dE/dN_i`` (the signed
+   E_H projects ``Y_i`` on the unit normal ``N_i / |N_i|``), and the (purely
+   local) buoyancy gradient;
 3. one backward pass over faces (:func:`_backward`) through the cotangents,
-   the edge vectors of ``Y``, the mixed areas and the face areas (which also
-   carries the capillary gradient).
+   the edge vectors of ``Y``, the mixed areas, the face areas (which also
+   carries the capillary gradient) and the face cross products ``c_t`` that
+   make up ``N``.
 
 Definitions and conventions are those of the per-term modules, whose
 docstrings give the maths.  Volume and buoyancy are computed here by surface
@@ -31,7 +33,8 @@ rounding), with ``c_t = (x1 - x0) x (x2 - x0)`` and ``N_i = sum_{t ∋ i} c_t``:
 Memory layout (for speed; the kernels are compute- and scatter-bound):
 ``fc (m, 4)`` holds ``cot_0, cot_1, cot_2, 1/C`` per face (``C`` twice the
 area); ``acc (n, 10)`` holds ``Y (3), N (3), M (3), A`` per vertex;
-``adj (n, 4)`` holds ``dE/dY (3), dE/dA`` per vertex.
+``adj (n, 8)`` holds ``dE/dY (3), dE/dA, dE/dN (3)`` and one pad per vertex
+(a 64-byte row).
 """
 from __future__ import annotations
 
@@ -132,9 +135,11 @@ def _forward(v, f, wall, z_wall, fc, acc):
 def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
     """Values of E_W and signed E_H, their weighted adjoints, buoyancy gradient.
 
-    Fills ``adj[:, :3] = wW Y/(4A) + wH s Y/|Y|`` (``s = sign(Y . N)``, and
-    the second term 0 where ``Y = 0``), ``adj[:, 3] = -wW |Y|^2/(8 A^2)``, and
-    sets ``g = wG dE_G/dx`` at fixed wall (``g = 0`` when ``wG == 0``).
+    With ``u_i = N_i / |N_i|`` the signed E_H is ``sum_i Y_i . u_i``.  Fills
+    ``adj[:, :3] = wW Y/(4A) + wH u``, ``adj[:, 3] = -wW |Y|^2/(8 A^2)``,
+    ``adj[:, 4:7] = wH (Y - (Y . u) u) / |N|`` (the E_H terms are 0 where
+    ``N = 0``), and sets ``g = wG dE_G/dx`` at fixed wall (``g = 0`` when
+    ``wG == 0``).
 
     Returns
     -------
@@ -145,26 +150,31 @@ def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
     for i in range(acc.shape[0]):
         r = acc[i]
         y0 = r[0]; y1 = r[1]; y2 = r[2]
+        nx = r[3]; ny = r[4]; nz = r[5]
         yy = y0 * y0 + y1 * y1 + y2 * y2
-        y = np.sqrt(yy)
+        nn = nx * nx + ny * ny + nz * nz
         qa = 1.0 / r[9]
         eW += 0.125 * yy * qa
-        yn = y0 * r[3] + y1 * r[4] + y2 * r[5]
-        s = 1.0 if yn > 0.0 else (-1.0 if yn < 0.0 else 0.0)
-        eH += s * y
         k = 0.25 * wW * qa
-        if y > 0.0:
-            k += wH * s / y
-        adj[i, 0] = k * y0
-        adj[i, 1] = k * y1
-        adj[i, 2] = k * y2
+        # 1/|N|, and 0 where N = 0 (then u = 0 and the E_H terms vanish)
+        qn = 1.0 / np.sqrt(nn) if nn > 0.0 else 0.0
+        ux = nx * qn; uy = ny * qn; uz = nz * qn
+        yn = y0 * ux + y1 * uy + y2 * uz
+        eH += yn
+        hn = wH * qn
+        adj[i, 0] = k * y0 + wH * ux
+        adj[i, 1] = k * y1 + wH * uy
+        adj[i, 2] = k * y2 + wH * uz
         adj[i, 3] = -0.125 * wW * yy * qa * qa
+        adj[i, 4] = hn * (y0 - yn * ux)
+        adj[i, 5] = hn * (y1 - yn * uy)
+        adj[i, 6] = hn * (y2 - yn * uz)
         if wG != 0.0:
             h = wG / 24.0
             phi = h * (z_wall - v[i, 2])
-            g[i, 0] = phi * r[3] + h * r[6]
-            g[i, 1] = phi * r[4] + h * r[7]
-            g[i, 2] = phi * r[5] + h * r[8]
+            g[i, 0] = phi * nx + h * r[6]
+            g[i, 1] = phi * ny + h * r[7]
+            g[i, 2] = phi * nz + h * r[8]
         else:
             g[i, 0] = 0.0
             g[i, 1] = 0.0
@@ -173,7 +183,7 @@ def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
 
 
 @njit(cache=True)
-def _backward(v, f, fc, adj, with_areas, garea0, g):
+def _backward(v, f, fc, adj, with_areas, with_normals, garea0, g):
     """Back-propagate vertex adjoints through every face; add into ``g``.
 
     Everything a face contributes (its cotangents, its area, its Voronoi
@@ -186,16 +196,23 @@ def _backward(v, f, fc, adj, with_areas, garea0, g):
     ``dL_j/dx = +-2 E_j`` at the edge's two ends.  On obtuse faces the mixed
     areas are ``area/2`` and ``area/4`` (the branch in force is differentiated).
 
+    The normal adjoints enter through ``c = (x1 - x0) x (x2 - x0) = E_1 x E_2``:
+    with ``G = sum_k dE/dN_{i_k}``, ``dE/dx1 += E_1 x G``, ``dE/dx2 += E_2 x G``
+    and ``dE/dx0`` minus their sum, which is ``Q_1 += E_2 x G`` and
+    ``Q_2 += G x E_1`` in the scatter below.
+
     Parameters
     ----------
     v : (n, 3) float64
     f : (m, 3) int64
     fc : (m, 4) float64
         From :func:`_forward`.
-    adj : (n, 4) float64
-        ``dE/dY_i`` and ``dE/dA_i``.
+    adj : (n, 8) float64
+        ``dE/dY_i``, ``dE/dA_i`` and ``dE/dN_i``.
     with_areas : bool
         False skips the mixed-area adjoints (treated as zero).
+    with_normals : bool
+        False skips the normal adjoints (treated as zero).
     garea0 : float
         ``dE/d(area_t)`` applied to every face (the capillary weight).
     g : (n, 3) float64
@@ -247,6 +264,12 @@ def _backward(v, f, fc, adj, with_areas, garea0, g):
         q0x = l0 * e0x + c0 * d0x; q0y = l0 * e0y + c0 * d0y; q0z = l0 * e0z + c0 * d0z
         q1x = l1 * e1x + c1 * d1x; q1y = l1 * e1y + c1 * d1y; q1z = l1 * e1z + c1 * d1z
         q2x = l2 * e2x + c2 * d2x; q2y = l2 * e2y + c2 * d2y; q2z = l2 * e2z + c2 * d2z
+        if with_normals:
+            Gx = adj[i0, 4] + adj[i1, 4] + adj[i2, 4]
+            Gy = adj[i0, 5] + adj[i1, 5] + adj[i2, 5]
+            Gz = adj[i0, 6] + adj[i1, 6] + adj[i2, 6]
+            q1x += e2y * Gz - e2z * Gy; q1y += e2z * Gx - e2x * Gz; q1z += e2x * Gy - e2y * Gx
+            q2x += Gy * e1z - Gz * e1y; q2y += Gz * e1x - Gx * e1z; q2z += Gx * e1y - Gy * e1x
         g[i0, 0] += q2x - q1x; g[i0, 1] += q2y - q1y; g[i0, 2] += q2z - q1z
         g[i1, 0] += q0x - q2x; g[i1, 1] += q0y - q2y; g[i1, 2] += q0z - q2z
         g[i2, 0] += q1x - q0x; g[i2, 1] += q1y - q0y; g[i2, 2] += q1z - q0z
@@ -259,16 +282,16 @@ def _curvature_value_grad(v, f, wW, wH, wC):
     fc = np.empty((f.shape[0], 4))
     acc = np.empty((n, 10))
     area, buoy, vol = _forward(v, f, False, 0.0, fc, acc)
-    adj = np.empty((n, 4))
+    adj = np.empty((n, 8))
     g = np.empty((n, 3))
     eW, eH = _vertex_pass(v, acc, wW, wH, 0.0, 0.0, adj, g)
-    _backward(v, f, fc, adj, wW != 0.0, wC, g)
+    _backward(v, f, fc, adj, wW != 0.0, wH != 0.0, wC, g)
     return eW, eH, area, g
 
 
 @njit(cache=True)
 def _curvature_values(v, f):
-    """``(E_W, signed E_H, unsigned E_H)`` without gradients."""
+    """``(E_W, signed E_H = sum Y.N/|N|, unsigned E_H = sum |Y|)`` without gradients."""
     fc = np.empty((f.shape[0], 4))
     acc = np.empty((v.shape[0], 10))
     _forward(v, f, False, 0.0, fc, acc)
@@ -278,11 +301,11 @@ def _curvature_values(v, f):
     for i in range(acc.shape[0]):
         r = acc[i]
         yy = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-        y = np.sqrt(yy)
         eW += 0.125 * yy / r[9]
-        yn = r[0] * r[3] + r[1] * r[4] + r[2] * r[5]
-        eH += y if yn > 0.0 else (-y if yn < 0.0 else 0.0)
-        eU += y
+        nn = r[3] * r[3] + r[4] * r[4] + r[5] * r[5]
+        if nn > 0.0:
+            eH += (r[0] * r[3] + r[1] * r[4] + r[2] * r[5]) / np.sqrt(nn)
+        eU += np.sqrt(yy)
     return eW, eH, eU
 
 
@@ -294,7 +317,7 @@ def _fused(v, f, wW, wH, wC, wG, z_wall, top, fc, acc, adj, g, gV, values):
     if top >= 0:
         g[top, 2] += wG * vol
     if wW != 0.0 or wH != 0.0 or wC != 0.0:
-        _backward(v, f, fc, adj, wW != 0.0, wC, g)
+        _backward(v, f, fc, adj, wW != 0.0, wH != 0.0, wC, g)
     for i in range(v.shape[0]):
         gV[i, 0] = acc[i, 3] / 6.0
         gV[i, 1] = acc[i, 4] / 6.0
@@ -319,7 +342,7 @@ class FusedWorkspace:
 
     Repeated calls on meshes of the same size should share one workspace:
     besides saving allocations, it avoids the page faults of fresh memory
-    (the buffers total about 250 bytes per vertex), which at 10^4 vertices
+    (the buffers total about 280 bytes per vertex), which at 10^4 vertices
     cost as much as the computation itself.
 
     Parameters
@@ -340,7 +363,7 @@ class FusedWorkspace:
         self.shape = (n, m)
         self.fc = np.empty((m, 4))
         self.acc = np.empty((n, 10))
-        self.adj = np.empty((n, 4))
+        self.adj = np.empty((n, 8))
         self.gradient = np.empty((n, 3))
         self.volume_gradient = np.empty((n, 3))
         self.values = np.empty(5)

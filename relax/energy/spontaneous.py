@@ -1,22 +1,28 @@
 """Spontaneous-curvature energy ``E_H = 4 sum_i H_i A_i`` and its gradient.
 
-With the mean-curvature vector ``Y_i = 4 A_i H_i n_i`` of :mod:`relax.geometry`,
-``4 H_i A_i = s_i |Y_i|`` where ``s_i = sign(Y_i . N_i)`` and ``N_i`` is the
-area-weighted vertex normal, so
+With the mean-curvature vector ``Y_i = 4 A_i H_i n_i`` of :mod:`relax.geometry`
+and the unit area-weighted vertex normal ``u_i = N_i / |N_i|``, the signed
+mean curvature is the projection ``H_i = Y_i . u_i / (4 A_i)``, so
 
-    E_H = sum_i s_i |Y_i|          ("signed", the default, 16 pi on a sphere)
+    E_H = sum_i Y_i . u_i          ("signed", the default, 16 pi on a sphere)
     E_H = sum_i |Y_i|              ("paper": the unsigned sum that reproduces
                                     the biased E_H row of Table 1, SPEC section 3)
 
 The mixed areas cancel, so the energy depends on the positions only through
-the cotangent formula for ``Y``.  The value is raw (it scales like a length).
+the cotangent formula for ``Y`` and the face cross products that make up
+``N``.  The value is raw (it scales like a length).  The two agree where
+``Y_i`` is parallel to ``N_i`` and ``Y_i . N_i > 0``.
 
-Gradient (signed convention only): ``s_i`` is held piecewise constant, so
-``dE/dY_i = s_i Y_i / |Y_i|`` (zero where ``Y_i = 0``), back-propagated through
-the cotangents and edge vectors by the backward pass of :mod:`relax.energy.fused`.
-Note that ``s_i |Y_i|`` jumps by ``2 |Y_i|`` where ``Y_i . N_i`` changes sign:
-the signed energy is discontinuous there (this only happens on badly
-distorted meshes, where ``Y_i`` is nearly tangent).
+The signed energy is smooth wherever every ``N_i != 0``, including flat regions,
+where ``Y_i`` is small, tangential and of either side of the surface: it does
+not jump when ``Y_i . N_i`` changes sign, unlike the older
+``sum_i sign(Y_i . N_i) |Y_i|`` (which jumped by ``2 |Y_i|`` there).
+
+Gradient (signed convention only), by reverse mode in
+:mod:`relax.energy.fused`: ``dE/dY_i = u_i`` and
+``dE/dN_i = (Y_i - (Y_i . u_i) u_i) / |N_i|``, back-propagated through the
+cotangents and edge vectors of ``Y`` and through ``N_i = sum_{t ∋ i} c_t``,
+``c_t = (x1 - x0) x (x2 - x0)``.
 """
 from __future__ import annotations
 
@@ -40,7 +46,7 @@ def spontaneous_curvature_energy(vertices, faces, convention="signed"):
     vertices : (n, 3) float64
     faces : (m, 3) int64
     convention : {"signed", "paper"}
-        ``"signed"``: ``sum_i sign(Y_i . N_i) |Y_i|`` (consistent with the
+        ``"signed"``: ``sum_i Y_i . N_i / |N_i|`` (consistent with the
         gradient; default).  ``"paper"``: ``sum_i |Y_i|``, the unsigned sum that
         reproduces Table 1's E_H row.
 
@@ -60,7 +66,7 @@ def spontaneous_curvature_energy(vertices, faces, convention="signed"):
 
 
 def spontaneous_curvature_energy_and_gradient(vertices, faces):
-    """Signed ``E_H = sum_i sign(Y_i . N_i) |Y_i|`` and its gradient.
+    """Signed ``E_H = sum_i Y_i . N_i / |N_i|`` and its exact gradient.
 
     Parameters
     ----------
@@ -71,8 +77,8 @@ def spontaneous_curvature_energy_and_gradient(vertices, faces):
     -------
     energy : float
     gradient : (n, 3) float64
-        With the signs ``sign(Y_i . N_i)`` held fixed (exact wherever no sign
-        changes, i.e. almost everywhere).
+        ``dE/dx_i``, exact wherever every ``N_i != 0`` (the energy is smooth
+        there; the mixed areas do not enter).
     """
     v, f = _arrays(vertices, faces)
     _, e, _, g = _curvature_value_grad(v, f, 0.0, 1.0, 0.0)
