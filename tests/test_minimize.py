@@ -1,0 +1,139 @@
+"""Free-shape relaxation: gradients of the constrained objective, constraints, Must-show runs."""
+import numpy as np
+import pytest
+
+from relax import geometry as geo
+from relax.energy.total import Parameters, combine
+from relax.minimize import DropletObjective, RelaxOptions, relax_droplet
+from shapes.templates import make_template
+
+V0 = 4 * np.pi / 3
+
+
+@pytest.fixture(scope="module")
+def templates():
+    return {name: make_template(name, n_vertices=642) for name in ("sphere", "icosahedron", "platelet")}
+
+
+def _fd_check(obj, u, rng, h=1e-6, ndir=3):
+    E, g = obj(u)
+    errs = []
+    for _ in range(ndir):
+        d = rng.standard_normal(u.shape)
+        d /= np.linalg.norm(d)
+        ep, _ = obj(u + h * d)
+        em, _ = obj(u - h * d)
+        fd = (ep - em) / (2 * h)
+        errs.append(abs(fd - g @ d) / max(abs(fd), 1e-300))
+    return max(errs)
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+@pytest.mark.parametrize("motion", ["normal", "full"])
+@pytest.mark.parametrize("upsilon, pi", [(0.0, 0.0), (4.0, 0.5)], ids=["bending", "full-energy-wall"])
+def test_objective_gradient_matches_finite_differences(templates, name, motion, upsilon, pi):
+    t = templates[name]
+    rng = np.random.default_rng(11)
+    v = t.mesh.vertices + 0.003 * rng.standard_normal(t.mesh.vertices.shape)
+    params = Parameters(r=1.3, gamma=0.7, upsilon=upsilon, pi=pi)
+    obj = DropletObjective(v, t.mesh.faces, t.defects, t.defect_vertices, params, V0, v[:, 2].max() + 0.01,
+                           motion=motion)
+    u = obj.initial_u() + (0.002 * rng.standard_normal(obj.initial_u().shape))
+    # the full-coordinate gradient has the rigid modes projected out: compare along directions without them
+    if motion == "full":
+        B = obj.rigid_basis(obj.positions(u))
+        Q, _ = np.linalg.qr(B)
+        E, g = obj(u)
+        errs = []
+        for _ in range(3):
+            d = rng.standard_normal(u.shape)
+            d -= Q @ (Q.T @ d)
+            d /= np.linalg.norm(d)
+            fd = (obj(u + 1e-6 * d)[0] - obj(u - 1e-6 * d)[0]) / 2e-6
+            errs.append(abs(fd - g @ d) / abs(fd))
+        assert max(errs) < 1e-6
+    else:
+        assert _fd_check(obj, u, rng) < 1e-6
+
+
+def test_volume_is_exact_for_any_free_positions(templates):
+    t = templates["icosahedron"]
+    rng = np.random.default_rng(2)
+    obj = DropletObjective(t.mesh.vertices, t.mesh.faces, None, None, Parameters(1.0, 1.0, 0.0, 1.0), V0,
+                           t.mesh.vertices[:, 2].max())
+    for _ in range(3):
+        u = 0.05 * rng.standard_normal(len(t.mesh.vertices))
+        P = obj.physical(obj.project(u))
+        assert abs(geo.enclosed_volume(P, t.mesh.faces) / V0 - 1) < 1e-13
+        assert P[:, 2].max() <= obj.z_wall + 1e-12
+
+
+def test_icosahedron_relaxes_to_sphere():
+    """Must show: r = 0.5, Gamma = 3, Upsilon = Pi = 0 at 2,562 vertices -> E within 0.2 % of 3 pi."""
+    t = make_template("icosahedron", n_vertices=2562)
+    res = relax_droplet(t.mesh.vertices, t.mesh.faces, None, None, Parameters(0.5, 3.0), RelaxOptions())
+    assert res.status == "converged", res.message
+    assert abs(res.fun / (3 * np.pi) - 1) < 2e-3
+    radii = np.linalg.norm(res.x - res.x.mean(axis=0), axis=1)
+    assert np.abs(radii / radii.mean() - 1).max() < 0.01
+    assert res.volume_error < 1e-10
+    assert res.final["family"] == "sphere-like"
+    assert res.initial["E"] > res.fun
+    # the reported energy is the energy of the returned mesh (no defects: no E_S term at Upsilon = 0)
+    terms = {**res.final, "E_S": 0.0}
+    assert combine(terms, Parameters(0.5, 3.0)) == pytest.approx(res.fun, rel=1e-12)
+
+
+def test_sphere_gradient_vanishes_under_refinement():
+    """At Upsilon = 0 the sphere is stationary: the discrete force shrinks with the mesh size h.
+
+    The median normal force density (the bulk of the mesh) converges at about
+    first order or better; the integrated force sum |dF/du_i| decreases too.
+    At the 12 fivefold vertices of the icosphere the cotangent Willmore
+    gradient has an O(1) force density that does not refine away (a known
+    inconsistency of the discrete Willmore gradient at irregular vertices);
+    it acts on an area ~ h^2, so the integrated force still vanishes.
+    """
+    hs, med, total, peak = [], [], [], []
+    for n in (2562, 10242, 40962):
+        t = make_template("sphere", n_vertices=n)
+        v, f = t.mesh.vertices, t.mesh.faces
+        obj = DropletObjective(v, f, None, None, Parameters(0.8, 2.5), V0, None)
+        E, g = obj(obj.initial_u())
+        a = geo.mixed_voronoi_areas(v, f)
+        med.append(np.median(np.abs(g / a)))
+        total.append(np.abs(g).sum())
+        peak.append(np.abs(g / a).max())
+        hs.append(np.mean(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1)))
+    rate = np.polyfit(np.log(hs), np.log(med), 1)[0]
+    assert med[0] > med[1] > med[2] and total[0] > total[1] > total[2]
+    assert rate > 1.0, (rate, med)
+    assert max(peak) < 0.1 and max(peak) / min(peak) < 1.2   # the fivefold vertices: bounded, O(1)
+
+
+@pytest.mark.parametrize("gamma", [2.0, 3.5])
+def test_sphere_stays_sphere_for_gamma_at_least_two(gamma):
+    t = make_template("sphere", n_vertices=642)
+    params = Parameters(r=2.0, gamma=gamma)
+    res = relax_droplet(t.mesh.vertices, t.mesh.faces, None, None, params, RelaxOptions(max_iter=600))
+    assert res.status == "converged", res.message
+    radii = np.linalg.norm(res.x - res.x.mean(axis=0), axis=1)
+    assert np.abs(radii / radii.mean() - 1).max() < 0.01
+    assert res.fun <= res.initial["E"] + 1e-12
+
+
+def test_buoyancy_flattens_against_the_wall():
+    t = make_template("sphere", n_vertices=642)
+    params = Parameters(r=1.0, gamma=3.0, pi=4.0)
+    res = relax_droplet(t.mesh.vertices, t.mesh.faces, None, None, params, RelaxOptions(max_iter=1500))
+    assert res.status in ("converged", "iteration_cap"), res.message
+    z_top = res.x[:, 2].max()
+    assert z_top <= t.mesh.vertices[:, 2].max() + 1e-12         # nothing above the wall
+    contact = np.sum(res.x[:, 2] > z_top - 1e-9)
+    assert contact >= 10                                         # a contact patch, not a spike
+    assert res.final["E_G"] < 0.97 * 4 * np.pi / 3               # flatter than the sphere
+    assert res.final["descriptors"]["height_width"] < 0.97
+    energies = np.array([h["energy"] for h in res.history])
+    assert energies[-1] < energies[0]
+    assert res.fun < res.initial["E"]
+    assert res.volume_error < 1e-10
