@@ -164,7 +164,70 @@ def case_stretching10k(repeat):
             "ratio": t_base["median_s"] / t_ours["median_s"], "target_s": 20e-3}
 
 
-CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k}
+def case_relax2562(repeat):
+    from relax.energy.total import Parameters
+    from relax.evolver import evolver_available, run_evolver
+    from relax.minimize import RelaxOptions, relax_droplet
+    from shapes.templates import icosahedron
+
+    t = icosahedron(n_vertices=2562)
+    v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+    params = Parameters(r=0.5, gamma=3.0)
+    last = {}
+
+    def ours():
+        res = relax_droplet(v, f, None, None, params, RelaxOptions())
+        last["ours"] = res
+
+    reps = max(3, repeat // 2)
+    t_ours = _times(ours, reps)
+    res = last["ours"]
+    row = {"case": "relax2562", "what": f"icosahedron -> sphere, r = 0.5, Gamma = 3, {len(v)} vertices, to convergence",
+           "ours": t_ours, "target_s": None,
+           "check": {"E": res.fun, "E_over_3pi_minus_1": res.fun / (3 * np.pi) - 1, "status": res.status,
+                     "iterations": res.nit, "volume_error": res.volume_error}}
+    if evolver_available():
+        def evo():
+            last["evo"] = run_evolver(v, f, 0.5, 3.0)
+
+        t_evo = _times(evo, reps, warmup=0)
+        e = last["evo"]
+        row.update(baseline=t_evo, baseline_what="Surface Evolver 2.70 (star_perp_sq_mean_curvature, h_zero, "
+                                                 "fixed-volume body, g then hessian_seek), same mesh",
+                   ratio=t_evo["median_s"] / t_ours["median_s"])
+        row["check"].update(E_evolver=e["energy"], evolver_converged=e["converged"])
+    else:
+        row["baseline_what"] = "Surface Evolver not installed (apt-get install evolver-nox)"
+    return row
+
+
+_IMPORT_SNIPPET = (
+    "import time; t=time.perf_counter(); import numpy as np; "
+    "from shapes.templates import sphere; from relax.table1 import table_row; "
+    "from relax.minimize import DropletObjective; from relax.energy.total import Parameters; "
+    "s=sphere(n_vertices=642); table_row(s.mesh.vertices, s.mesh.faces, s.defects, s.defect_vertices); "
+    "o=DropletObjective(s.mesh.vertices, s.mesh.faces, s.defects, s.defect_vertices, "
+    "Parameters(1.0, 1.0, 1.0, 0.0), 4*np.pi/3, None); o(o.initial_u()); print(time.perf_counter()-t)"
+)
+
+
+def case_import(repeat):
+    def once(cache_dir):
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", _IMPORT_SNIPPET], check=True, env=env, capture_output=True)
+        return time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory() as d:
+        cold = once(d)
+        warm = [once(d) for _ in range(max(3, repeat // 2))]
+    return {"case": "import", "what": "fresh interpreter: import, first Table 1 row and first relaxer evaluation",
+            "ours": {"median_s": statistics.median(warm), "min_s": min(warm), "max_s": max(warm), "runs": len(warm)},
+            "target_s": 3.0, "cold": {"seconds": cold, "target_s": 30.0}}
+
+
+CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k,
+         "relax2562": case_relax2562, "import": case_import}
 
 
 def format_table(rows):
@@ -177,8 +240,11 @@ def format_table(rows):
         ratio = f"{r['ratio']:8.2f}x" if r.get("ratio") else ""
         lines.append(f"{r['case']:15s} {fmt(o['median_s']):>10s} {fmt(o['min_s']):>10s} {tgt:>10s} {base:>10s} "
                      f"{ratio:>9s}  {r['what']}")
-        if b:
+        if r.get("baseline_what"):
             lines.append(f"{'':15s} baseline: {r['baseline_what']}")
+        if "cold" in r:
+            lines.append(f"{'':15s} cold numba cache: {r['cold']['seconds']:.1f} s (target < 30 s); "
+                         f"the median above is with a warm cache (target < 3 s)")
     return "\n".join(lines)
 
 

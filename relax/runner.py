@@ -1,0 +1,403 @@
+"""One relaxation run in an output folder: config, checks, checkpoints, outputs.
+
+A run folder holds
+
+- ``config.json``: the run's parameters (written first; a resumed run must match it);
+- ``checkpoint.npz``: the full minimiser state, replaced atomically every
+  ``checkpoint_every`` iterations and when the run is stopped (SIGINT/SIGTERM);
+- ``snapshots/step_NNNNNN.vtu`` and ``trajectory.pvd``: the shape every
+  ``snapshot_every`` iterations (ParaView opens the .pvd as a time series);
+- at the end, whatever the status: ``final.vtu`` (point data H, K, sigma,
+  sigma2, area, defect_charge), ``final.png`` (off-screen render coloured by
+  H) and ``summary.json`` (parameters, every term initial and final, Phi*,
+  volume error, force density, iterations, evaluations, seconds, status,
+  message, shape descriptors and family).
+
+Every input is checked before any work: parameters finite and in range, the
+template or mesh valid, defects summing to 4 pi, the folder writable and not
+holding another run (``resume`` continues one, and refuses a checkpoint made
+from a different mesh or parameters).  Files are written through temporary
+files and ``os.replace``; a failing run never truncates what was written.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import signal
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry as geo
+from .defects import Defects, read_defects, snap_to_vertices
+from .energy.total import Parameters, normalise_to_unit_radius
+from .io import atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
+from .minimize import RelaxOptions, relax_droplet
+
+__all__ = ["RunConfig", "ConfigError", "prepare_run", "run_relaxation", "load_config_file"]
+
+log = logging.getLogger(__name__)
+
+SHAPE_NAMES = ("sphere", "icosahedron", "platelet")
+
+
+class ConfigError(ValueError):
+    """A run configuration that cannot be run (named field, reason)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a relaxation run.
+
+    Lengths in R (the droplet is scaled to R = 1), energies in kappa.
+    Either ``shape`` (a template) or ``mesh`` (a file) is given.
+    """
+
+    out: str
+    r: float
+    gamma: float
+    upsilon: float = 0.0
+    pi: float = 0.0
+    shape: str | None = None
+    vertices: int = 2562
+    mesh: str | None = None
+    defects: str | None = None
+    core: float = 0.04
+    max_iter: int = 3000
+    tol: float = 1e-4
+    ftol: float = 1e-11
+    segment: int = 100
+    upkeep: bool = True
+    checkpoint_every: int = 50
+    snapshot_every: int = 100
+    progress_seconds: float = 5.0
+    render: bool = True
+
+    def __post_init__(self):
+        if (self.shape is None) == (self.mesh is None):
+            raise ConfigError("give exactly one of shape (a template name) or mesh (a file)")
+        if self.shape is not None and self.shape not in SHAPE_NAMES:
+            raise ConfigError(f"unknown template shape {self.shape!r}; choose one of {SHAPE_NAMES}")
+        if self.defects is not None and self.mesh is None:
+            raise ConfigError("defects (a file) goes with mesh")
+        for k in ("r", "gamma", "upsilon", "pi", "core", "tol", "ftol", "progress_seconds"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                raise ConfigError(f"{k} must be a finite number, got {v!r}")
+        for k in ("vertices", "max_iter", "segment", "checkpoint_every", "snapshot_every"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+                raise ConfigError(f"{k} must be a positive integer, got {v!r}")
+        if self.core < 0:
+            raise ConfigError(f"core must be >= 0 (units of R), got {self.core}")
+        if self.tol <= 0 or self.ftol <= 0:
+            raise ConfigError("tol and ftol must be > 0")
+        try:
+            Parameters(self.r, self.gamma, self.upsilon, self.pi)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+    @property
+    def params(self) -> Parameters:
+        return Parameters(self.r, self.gamma, self.upsilon, self.pi)
+
+    def options(self) -> RelaxOptions:
+        return RelaxOptions(max_iter=self.max_iter, gtol=self.tol, ftol=self.ftol, segment=self.segment,
+                            upkeep=self.upkeep)
+
+    def as_dict(self):
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d):
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown configuration keys: {unknown}")
+        return cls(**d)
+
+
+def load_config_file(path):
+    """Read a run configuration (TOML or JSON) into a dict of keys."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    text = path.read_text()
+    try:
+        if path.suffix == ".json":
+            return json.loads(text)
+        import tomllib
+
+        return tomllib.loads(text)
+    except Exception as exc:
+        raise ConfigError(f"cannot parse {path}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------
+@dataclass
+class Prepared:
+    config: RunConfig
+    vertices: np.ndarray
+    faces: np.ndarray
+    defects: Defects | None
+    defect_vertices: np.ndarray | None
+    fingerprint: str
+    meta: dict = field(default_factory=dict)
+
+
+def _fingerprint(vertices, faces, defect_vertices, config: RunConfig):
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(vertices, np.float64).tobytes())
+    h.update(np.ascontiguousarray(faces, np.int64).tobytes())
+    if defect_vertices is not None:
+        h.update(np.ascontiguousarray(defect_vertices, np.int64).tobytes())
+    physics = {k: getattr(config, k) for k in ("r", "gamma", "upsilon", "pi", "core")}
+    h.update(json.dumps(physics, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+def _check_writable(folder: Path):
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".write-test-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise ConfigError(f"output folder {folder} is not writable: {exc}") from None
+
+
+def prepare_run(config: RunConfig, resume=False) -> Prepared:
+    """Build the initial mesh and defects and check the folder; no relaxation yet.
+
+    Raises
+    ------
+    ConfigError, relax.mesh.MeshError, relax.defects.DefectError
+    """
+    out = Path(config.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"output path {out} exists and is not a folder")
+    if config.shape is not None:
+        from shapes.templates import make_template
+
+        t = make_template(config.shape, n_vertices=config.vertices, core=config.core)
+        v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+        defects, dv = t.defects, np.array(t.defect_vertices)
+        meta = {"template": t.meta}
+    else:
+        mesh = read_mesh(config.mesh)
+        v, _ = normalise_to_unit_radius(mesh.vertices, mesh.faces)
+        f = np.array(mesh.faces)
+        if config.defects is not None:
+            defects = read_defects(config.defects).with_core(config.core)
+        else:
+            from shapes.defects import icosahedral_defects
+
+            defects = icosahedral_defects(core=config.core)
+        dv = snap_to_vertices(defects.positions, v, center=np.zeros(3))
+        meta = {"mesh": str(config.mesh), "flipped": bool(mesh.flipped)}
+    fp = _fingerprint(v, f, dv, config)
+    _check_writable(out)
+    ck = out / "checkpoint.npz"
+    cfg_path = out / "config.json"
+    if resume:
+        if not ck.exists() and not (out / "summary.json").exists():
+            raise ConfigError(f"nothing to resume in {out}: no checkpoint.npz")
+        if cfg_path.exists():
+            saved = json.loads(cfg_path.read_text())
+            if saved.get("fingerprint") != fp:
+                raise ConfigError(
+                    f"the checkpoint in {out} is from a different mesh or parameters "
+                    f"(fingerprint {saved.get('fingerprint')} != {fp}); refusing to resume")
+    else:
+        if ck.exists() or (out / "summary.json").exists() or cfg_path.exists():
+            raise ConfigError(f"{out} already holds a run; use resume to continue it or choose another folder")
+    return Prepared(config, v, f, defects, dv, fp, meta)
+
+
+# ---------------------------------------------------------------------------
+def _save_checkpoint(path: Path, st: dict, fingerprint: str):
+    arrays = {"base": st["base"], "faces": st["faces"]}
+    if st["defect_vertices"] is not None:
+        arrays["defect_vertices"] = st["defect_vertices"]
+    for k, a in st["lbfgs"].items():
+        arrays["lbfgs_" + k] = a
+    small = {k: st[k] for k in ("V0", "z_wall", "edge0", "area0", "initial", "upkeep", "history", "nit", "nfev",
+                                "seg_start", "seconds")}
+    small["fingerprint"] = fingerprint
+    arrays["meta_json"] = np.frombuffer(to_json(small, indent=None).encode(), dtype=np.uint8)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".checkpoint-", suffix=".npz")
+    os.close(fd)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _load_checkpoint(path: Path, fingerprint: str):
+    with np.load(path) as z:
+        small = json.loads(bytes(z["meta_json"]).decode())
+        if small.get("fingerprint") != fingerprint:
+            raise ConfigError(f"checkpoint {path} is from a different mesh or parameters; refusing to resume")
+        st = dict(small)
+        st["base"] = z["base"]
+        st["faces"] = z["faces"]
+        st["defect_vertices"] = z["defect_vertices"] if "defect_vertices" in z.files else None
+        st["lbfgs"] = {k[6:]: z[k] for k in z.files if k.startswith("lbfgs_")}
+    return st
+
+
+def _summary(prep: Prepared, res, extra=None):
+    cfg = prep.config
+    term_keys = ("E_W", "E_H", "E_C", "E_S", "E_G")
+    s = {
+        "parameters": {k: getattr(cfg, k) for k in ("r", "gamma", "upsilon", "pi", "core")},
+        "units": "lengths in R = (3V/4 pi)^(1/3) (the droplet is scaled to R = 1); energies in kappa; "
+                 "E_H signed; force density in kappa / R^3",
+        "source": prep.meta,
+        "config": cfg.as_dict(),
+        "status": res.status,
+        "message": res.message,
+        "success": res.success,
+        "initial": {**{k: res.initial[k] for k in term_keys}, "E": res.initial["E"], "Phi": res.initial["Phi"]},
+        "final": {**{k: res.final[k] for k in term_keys}, "E": res.final["E"], "Phi": res.final["Phi"]},
+        "Phi": res.final["Phi"],
+        "volume_error": res.volume_error,
+        "gradient_norm": res.gnorm,
+        "iterations": res.nit,
+        "evaluations": res.nfev,
+        "seconds": res.seconds,
+        "upkeep": res.upkeep,
+        "descriptors": {"initial": res.initial["descriptors"], "final": res.final["descriptors"]},
+        "family": {"initial": res.initial["family"], "final": res.final["family"]},
+        "vertices": {"initial": int(len(prep.vertices)), "final": int(len(res.x))},
+        "z_wall": res.final["z_top"],
+    }
+    if extra:
+        s.update(extra)
+    return s
+
+
+def _write_outputs(prep: Prepared, res, out: Path, fields_fn):
+    v, f = res.x, res.faces
+    write_vtu(out / "final.vtu", v, f, fields_fn(v, f, res.defect_vertices), overwrite=True)
+    png = None
+    if prep.config.render:
+        try:
+            from .render import render_field
+
+            H = geo.mean_curvature(v, f)
+            render_field(out / "final.png", v, f, H, label="H (1/R)",
+                         title=f"{prep.config.shape or Path(prep.config.mesh).stem}: {res.status}",
+                         cmap="coolwarm", overwrite=True)
+            png = "final.png"
+        except Exception as exc:  # rendering must not lose a run
+            log.warning("could not render final.png: %s", exc)
+    write_json(out / "summary.json", _summary(prep, res, {"outputs": {"vtu": "final.vtu", "png": png,
+                                                                     "trajectory": "trajectory.pvd"}}),
+               overwrite=True)
+
+
+def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_signals=True):
+    """Run (or resume) a relaxation into ``config.out``.
+
+    Parameters
+    ----------
+    config : RunConfig
+    resume : bool
+        Continue the run in ``config.out`` from its checkpoint.
+    stop_after : int, optional
+        Stop (as if interrupted) after this many iterations: for tests.
+    handle_signals : bool
+        Turn SIGINT/SIGTERM into a checkpoint and a clean stop.
+
+    Returns
+    -------
+    (RelaxResult, dict)
+        The result and the summary written to ``summary.json``.
+    """
+    prep = prepare_run(config, resume=resume)
+    out = Path(config.out)
+    (out / "snapshots").mkdir(exist_ok=True)
+    ck = out / "checkpoint.npz"
+    state = None
+    if resume:
+        if ck.exists():
+            state = _load_checkpoint(ck, prep.fingerprint)
+            log.info("resuming %s at iteration %d", out, state["nit"])
+        else:
+            log.info("%s already finished; recomputing its summary from scratch is not needed", out)
+            return None, json.loads((out / "summary.json").read_text())
+    else:
+        write_json(out / "config.json", {**config.as_dict(), "fingerprint": prep.fingerprint})
+
+    from .fields import surface_fields
+    from .stress import solve_stress
+
+    def fields_fn(v, f, dv):
+        st = None
+        if prep.defects is not None and dv is not None:
+            try:
+                st = solve_stress(v, f, prep.defects, dv)
+            except Exception as exc:  # pragma: no cover - output only
+                log.warning("stress fields not written: %s", exc)
+        return surface_fields(v, f, st, dv, prep.defects)
+
+    pvd_entries = []
+    pvd_path = out / "trajectory.pvd"
+    if resume and pvd_path.exists():
+        import re
+
+        pvd_entries = [(float(t), n) for t, n in
+                       re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', pvd_path.read_text())]
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+        log.warning("signal %d: writing a checkpoint and stopping", signum)
+
+    old = {}
+    if handle_signals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, on_signal)
+    last_progress = [time.monotonic()]
+
+    def callback(info):
+        it = info["iteration"]
+        now = time.monotonic()
+        if now - last_progress[0] >= config.progress_seconds:
+            last_progress[0] = now
+            log.info("iter %6d  E = %.10g  force density = %.3g  (%.0f s)", it, info["energy"], info["gnorm"],
+                     info["seconds"])
+        want_stop = stop["flag"] or (stop_after is not None and it >= stop_after)
+        if it > 0 and it % config.snapshot_every == 0 and (not pvd_entries or pvd_entries[-1][0] != it):
+            P = info["physical"]()
+            name = f"snapshots/step_{it:06d}.vtu"
+            write_vtu(out / name, P, info["faces"], {"H": geo.mean_curvature(P, info["faces"])}, overwrite=True)
+            pvd_entries.append((it, name))
+            write_pvd(pvd_path, pvd_entries)
+        if want_stop or (it > 0 and it % config.checkpoint_every == 0):
+            _save_checkpoint(ck, info["checkpoint"](), prep.fingerprint)
+        return want_stop
+
+    try:
+        res = relax_droplet(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
+                            config.options(), state=state, callback=callback)
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    _write_outputs(prep, res, out, fields_fn)
+    if res.status != "interrupted" and ck.exists():
+        os.replace(ck, out / "checkpoint.final.npz")
+    return res, json.loads((out / "summary.json").read_text())

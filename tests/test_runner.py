@@ -1,0 +1,147 @@
+"""Relaxation runs in a folder: outputs, checkpoints, exact resume, and every bad input."""
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+import trimesh
+
+from relax.defects import DefectError
+from relax.mesh import MeshError
+from relax.runner import ConfigError, RunConfig, prepare_run, run_relaxation
+
+BASE = dict(shape="icosahedron", vertices=642, r=0.5, gamma=3.0, max_iter=120, segment=40,
+            checkpoint_every=10, snapshot_every=30, render=False)
+
+
+def test_run_writes_every_output(tmp_path):
+    cfg = RunConfig(out=str(tmp_path / "run"), **BASE)
+    res, summary = run_relaxation(cfg, handle_signals=False)
+    out = tmp_path / "run"
+    for name in ("config.json", "summary.json", "final.vtu", "trajectory.pvd"):
+        assert (out / name).exists(), name
+    assert summary["status"] in ("converged", "iteration_cap")
+    assert summary["volume_error"] < 1e-10
+    assert summary["final"]["E"] < summary["initial"]["E"]
+    for key in ("E_W", "E_H", "E_C", "E_S", "E_G", "E"):
+        assert key in summary["initial"] and key in summary["final"]
+    assert {"area", "asphericity", "height_width", "max_abs_H"} <= set(summary["descriptors"]["final"])
+    import meshio
+
+    m = meshio.read(out / "final.vtu")
+    assert {"H", "K", "sigma", "sigma2", "area", "defect_charge"} <= set(m.point_data)
+    assert len(list((out / "snapshots").glob("*.vtu"))) >= 3
+
+
+def test_interrupted_run_resumes_to_the_same_result(tmp_path):
+    full = RunConfig(out=str(tmp_path / "full"), **BASE)
+    res_full, _ = run_relaxation(full, handle_signals=False)
+    part = RunConfig(out=str(tmp_path / "part"), **BASE)
+    res_part, s_part = run_relaxation(part, stop_after=37, handle_signals=False)
+    assert s_part["status"] == "interrupted"
+    assert (tmp_path / "part" / "checkpoint.npz").exists()
+    res_resumed, s_resumed = run_relaxation(part, resume=True, handle_signals=False)
+    assert res_resumed.nit == res_full.nit
+    assert res_resumed.status == res_full.status
+    assert np.array_equal(res_resumed.x, res_full.x)
+    assert s_resumed["final"]["E"] == res_full.fun
+
+
+def test_sigterm_writes_a_checkpoint(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sig"
+    script = os.path.join(os.path.dirname(__file__), "..", "scripts", "relax_shape.py")
+    proc = subprocess.Popen([sys.executable, script, "--shape", "sphere", "--vertices", "642", "--r", "1",
+                             "--gamma", "2.5", "--upsilon", "4", "--max-iter", "100000", "--tol", "1e-12",
+                             "--checkpoint-every", "5", "--out", str(out), "--no-render", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while not (out / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 3, stderr.decode()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert (out / "checkpoint.npz").exists()
+
+
+def _cfg(tmp_path, **kw):
+    d = dict(BASE, out=str(tmp_path / "x"))
+    d.update(kw)
+    return d
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("r", float("nan"), "r must be a finite number"),
+    ("gamma", float("inf"), "gamma must be a finite number"),
+    ("upsilon", -1.0, "upsilon"),
+    ("pi", -1e-3, "pi"),
+    ("vertices", -642, "vertices must be a positive integer"),
+    ("shape", "cube", "unknown template shape"),
+    ("core", -0.1, "core must be >= 0"),
+])
+def test_bad_parameters_fail_before_work(tmp_path, field, value, message):
+    with pytest.raises(ConfigError, match=message):
+        RunConfig(**_cfg(tmp_path, **{field: value}))
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_meshes_and_defects(tmp_path):
+    s = trimesh.creation.icosphere(2)
+    open_mesh = tmp_path / "open.stl"
+    trimesh.Trimesh(s.vertices, s.faces[1:], process=False).export(open_mesh)
+    cfg = RunConfig(**{**_cfg(tmp_path), "shape": None, "mesh": str(open_mesh)})
+    with pytest.raises(MeshError, match="open mesh"):
+        prepare_run(cfg)
+    # non-manifold: two spheres sharing an edge's worth of faces -> a tetrahedron glued on an edge
+    v = np.vstack([s.vertices, [[3, 3, 3], [3, -3, 2]]])
+    a, b = s.faces[0, 0], s.faces[0, 1]
+    c, d = len(s.vertices), len(s.vertices) + 1
+    f = np.vstack([s.faces, [[a, b, c], [b, a, d], [a, c, d], [b, d, c]]])
+    nm = tmp_path / "nm.ply"
+    trimesh.Trimesh(v, f, process=False).export(nm)
+    with pytest.raises(MeshError, match="non-manifold"):
+        prepare_run(RunConfig(**{**_cfg(tmp_path), "shape": None, "mesh": str(nm)}))
+    good = tmp_path / "good.ply"
+    trimesh.Trimesh(s.vertices, s.faces, process=False).export(good)
+    bad_def = tmp_path / "bad.csv"
+    bad_def.write_text("x,y,z,q,q_off,core\n" + "".join(f"{np.cos(k)},{np.sin(k)},0,1,0,0.04\n" for k in range(10)))
+    with pytest.raises(DefectError, match="Gauss–Bonnet"):
+        prepare_run(RunConfig(**{**_cfg(tmp_path), "shape": None, "mesh": str(good), "defects": str(bad_def)}))
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_unwritable_folder_non_root(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(stat.S_IREAD | stat.S_IEXEC)
+    with pytest.raises(ConfigError, match="not writable"):
+        prepare_run(RunConfig(**_cfg(tmp_path, out=str(ro / "run"))))
+
+
+def test_unwritable_output_path(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ConfigError, match="not a folder|not writable"):
+        prepare_run(RunConfig(**_cfg(tmp_path, out=str(blocker))))
+    with pytest.raises(ConfigError, match="not writable"):
+        prepare_run(RunConfig(**_cfg(tmp_path, out=str(blocker / "sub"))))
+
+
+def test_existing_run_is_never_overwritten_and_foreign_checkpoint_refused(tmp_path):
+    cfg = RunConfig(**_cfg(tmp_path))
+    run_relaxation(cfg, stop_after=12, handle_signals=False)
+    before = (tmp_path / "x" / "summary.json").read_bytes()
+    with pytest.raises(ConfigError, match="already holds a run"):
+        run_relaxation(cfg, handle_signals=False)
+    assert (tmp_path / "x" / "summary.json").read_bytes() == before
+    other = RunConfig(**_cfg(tmp_path, shape="sphere"))
+    with pytest.raises(ConfigError, match="different mesh"):
+        run_relaxation(other, resume=True, handle_signals=False)
+    assert (tmp_path / "x" / "summary.json").read_bytes() == before
