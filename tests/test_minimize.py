@@ -137,3 +137,53 @@ def test_buoyancy_flattens_against_the_wall():
     assert energies[-1] < energies[0]
     assert res.fun < res.initial["E"]
     assert res.volume_error < 1e-10
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_each_term_gradient_on_perturbed_templates(templates, name):
+    """FD of every term on its own, on a perturbed template of each shape (relative error <= 1e-6)."""
+    from relax.energy.buoyancy import buoyancy_energy_and_gradient
+    from relax.energy.capillary import capillary_energy_and_gradient
+    from relax.energy.spontaneous import spontaneous_curvature_energy_and_gradient
+    from relax.energy.stretching import stretching_energy_and_gradient
+    from relax.energy.volume import volume_and_gradient
+    from relax.energy.willmore import willmore_energy_and_gradient
+
+    t = templates[name]
+    rng = np.random.default_rng(5)
+    v0 = t.mesh.vertices + 0.003 * rng.standard_normal(t.mesh.vertices.shape)
+    f = t.mesh.faces
+    zw = v0[:, 2].max() + 0.02
+    terms = {
+        "willmore": lambda v: willmore_energy_and_gradient(v, f),
+        "spontaneous": lambda v: spontaneous_curvature_energy_and_gradient(v, f),
+        "capillary": lambda v: capillary_energy_and_gradient(v, f),
+        "buoyancy": lambda v: buoyancy_energy_and_gradient(v, f, z_wall=zw),
+        "volume": lambda v: volume_and_gradient(v, f),
+        "stretching": lambda v: stretching_energy_and_gradient(v, f, t.defects, t.defect_vertices, cache=False),
+    }
+    for term, fn in terms.items():
+        E, g = fn(v0)
+        worst = 0.0
+        for _ in range(2):
+            # random direction with a share of the gradient, so the derivative is not accidentally ~0
+            d = rng.standard_normal(v0.shape)
+            d = d / np.linalg.norm(d) + 0.5 * g / np.linalg.norm(g)
+            d /= np.linalg.norm(d)
+            fd = (fn(v0 + 1e-6 * d)[0] - fn(v0 - 1e-6 * d)[0]) / 2e-6
+            worst = max(worst, abs(fd - np.sum(g * d)) / abs(fd))
+        assert worst < 1e-6, (term, worst)
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_paper_working_point_runs_to_a_documented_status(templates, name):
+    """r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0: the regime with negative bare tension (SPEC section 5)."""
+    from relax.minimize import STATUSES
+
+    t = templates[name]
+    res = relax_droplet(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices,
+                        Parameters(10.0, 0.33, 4.0, 0.0), RelaxOptions(max_iter=250))
+    assert res.status in STATUSES and res.message
+    assert res.final["family"] in ("sphere-like", "icosahedral", "platelet", "other")
+    assert res.fun < res.initial["E"]
+    assert res.volume_error < 1e-10
