@@ -171,7 +171,7 @@ class DropletObjective:
     """
 
     def __init__(self, base, faces, defects, defect_vertices, params: Parameters, volume, z_wall, phi=None,
-                 motion="normal"):
+                 motion="normal", stress_state=None):
         if motion not in ("normal", "full"):
             raise ValueError(f"motion must be 'normal' or 'full', got {motion!r}")
         self.motion = motion
@@ -188,6 +188,23 @@ class DropletObjective:
         self.w = params.weights()
         self.nfev = 0
         self.use_stress = params.upsilon > 0 and defects is not None
+        # the objective owns its stress solver: it keeps the last factorisation and reuses it
+        # (exactly, by preconditioned CG) while the shape changes little; its state is part of a
+        # checkpoint so that a resumed run is bit-identical (relax.stress.StressSolver)
+        self.stress_solver = None
+        if self.use_stress:
+            from .energy.stretching import LEAF
+            from .stress import StressSolver
+
+            if stress_state is not None:
+                self.stress_solver = StressSolver.from_state(self.faces, defects, self.defect_vertices,
+                                                             stress_state, leaf=LEAF)
+            else:
+                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF)
+
+    def stress_state(self):
+        """Plain-array state of the stress solver (None without stretching)."""
+        return None if self.stress_solver is None else self.stress_solver.get_state()
 
     # --- variables -------------------------------------------------------
     def initial_u(self):
@@ -225,7 +242,8 @@ class DropletObjective:
         if self.use_stress:
             from .energy.stretching import stretching_energy_and_gradient
 
-            es, gs = stretching_energy_and_gradient(P, self.faces, self.defects, self.defect_vertices, phi=self.phi)
+            es, gs = stretching_energy_and_gradient(P, self.faces, self.defects, self.defect_vertices, phi=self.phi,
+                                                    solver=self.stress_solver)
             E += w["E_S"] * es
             g = g + w["E_S"] * gs
         return float(E), g, gV, vals
@@ -437,6 +455,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         nit_total, nfev_total, seg_start = 0, 0, 0
         lstate = None
         elapsed0 = 0.0
+        stress_state0 = None
     else:
         X = np.array(state["base"], dtype=np.float64)
         faces = np.array(state["faces"], dtype=np.int64)
@@ -446,14 +465,16 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         nit_total, nfev_total, seg_start = int(state["nit"]), int(state["nfev"]), int(state["seg_start"])
         lstate = LBFGSState.from_arrays(state["lbfgs"])
         elapsed0 = float(state["seconds"])
+        stress_state0 = state.get("stretching")
     lopts = LBFGSOptions(memory=options.memory, gtol=options.gtol, ftol=options.ftol,
                          ftol_window=options.ftol_window, max_iter=options.max_iter,
                          max_step=options.max_step * edge0)
 
-    def make_objective(base, faces_, dv_):
-        return DropletObjective(base, faces_, defects, dv_, params, V0, z_wall, phi=phi, motion=options.motion)
+    def make_objective(base, faces_, dv_, stress_state=None):
+        return DropletObjective(base, faces_, defects, dv_, params, V0, z_wall, phi=phi, motion=options.motion,
+                                stress_state=stress_state)
 
-    obj = make_objective(X, faces, dv)
+    obj = make_objective(X, faces, dv, stress_state0)
     if lstate is None:
         lstate = new_state(obj, obj.project(obj.initial_u()))
         nfev_total += 1
@@ -462,8 +483,10 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         return obj.force_density(lstate.x, lstate.g, area0)
 
     def snapshot():
-        return checkpoint_state(obj.base, obj.faces, dv, lstate, V0, z_wall, edge0, area0, initial, upk,
-                                history, nit_total, nfev_total, seg_start, elapsed0 + time.perf_counter() - t0)
+        st = checkpoint_state(obj.base, obj.faces, dv, lstate, V0, z_wall, edge0, area0, initial, upk,
+                              history, nit_total, nfev_total, seg_start, elapsed0 + time.perf_counter() - t0)
+        st["stretching"] = obj.stress_state()
+        return st
 
     status, message = None, ""
     while status is None:

@@ -227,6 +227,8 @@ def _save_checkpoint(path: Path, st: dict, fingerprint: str):
         arrays["defect_vertices"] = st["defect_vertices"]
     for k, a in st["lbfgs"].items():
         arrays["lbfgs_" + k] = a
+    for k, a in (st.get("stretching") or {}).items():
+        arrays["stretch_" + k] = np.asarray(a)
     small = {k: st[k] for k in ("V0", "z_wall", "edge0", "area0", "initial", "upkeep", "history", "nit", "nfev",
                                 "seg_start", "seconds")}
     small["fingerprint"] = fingerprint
@@ -255,6 +257,8 @@ def _load_checkpoint(path: Path, fingerprint: str):
         st["faces"] = z["faces"]
         st["defect_vertices"] = z["defect_vertices"] if "defect_vertices" in z.files else None
         st["lbfgs"] = {k[6:]: z[k] for k in z.files if k.startswith("lbfgs_")}
+        stretch = {k[8:]: z[k] for k in z.files if k.startswith("stretch_")}
+        st["stretching"] = stretch or None
     return st
 
 

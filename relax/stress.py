@@ -65,6 +65,21 @@ through ``R``).  At the optimal flux the flux dependence drops out by
 stationarity, so the same formula holds with ``sigma = sigma0 + Phi* sigma1``.
 The mixed areas are only piecewise smooth (they switch branch when a triangle
 becomes right-angled), and so is the energy.
+
+Repeated evaluations (:class:`StressSolver`, as the relaxer calls it through
+:mod:`relax.energy.stretching`).  A fresh factorisation costs ~30 ms at 10k
+vertices, far more than everything else.  The solver keeps the factorisation
+``L D L^T`` of the matrix at some earlier *anchor* positions and solves the
+current (SPD) systems by conjugate gradients preconditioned with it, from the
+previous call's solutions: sigma0 and sigma1 together (one sweep of the
+triangular factors for both), then the adjoint.  Because the preconditioner
+is a nearby exact factor, ``z = (L D L^T)^-1 r`` is the error itself up to a
+relative ``e = |I - (L D L^T)^-1 M|`` (CG contracts ``|z|`` by ``~e / 2`` per
+step), so the stopping test is on the error, not the residual, and ``z`` is
+added to the returned solution.  Results agree with the direct solve to
+~1e-14 (energy) and ~1e-12 (gradient); the refactorisation policy and the
+determinism rules are in :class:`StressSolver`.  :func:`solve_stress` is one
+direct solve, unchanged.
 """
 from __future__ import annotations
 
@@ -76,7 +91,7 @@ import scipy.sparse.linalg as spl
 from numba import njit
 
 from .defects import Defects
-from .geometry import _angle_sums, _cotangents, _face_cross, _mixed_areas
+from .geometry import _cotangents, _face_cross, _mixed_areas
 
 __all__ = [
     "StressResult",
@@ -99,45 +114,6 @@ class StressError(ValueError):
 # kernels
 # ----------------------------------------------------------------------------
 @njit(cache=True)
-def _charge_kernel(v, A, dv, core_abs, s0, s1, cut):
-    """Integrated charge per vertex, split as eta0 + Phi * eta1.
-
-    Returns eta0 (n,), eta1 (n,), Z (k,) the normalisers ``sum_j w_j A_j``
-    (1 for point charges).
-    """
-    n = v.shape[0]
-    k = dv.shape[0]
-    eta0 = np.zeros(n)
-    eta1 = np.zeros(n)
-    Z = np.ones(k)
-    for a in range(k):
-        c = dv[a]
-        r0 = core_abs[a]
-        if r0 <= 0.0:
-            eta0[c] += s0[a]
-            eta1[c] += s1[a]
-            continue
-        inv = 1.0 / (2.0 * r0 * r0)
-        lim = (cut * r0) ** 2
-        cx = v[c, 0]; cy = v[c, 1]; cz = v[c, 2]
-        z = 0.0
-        for j in range(n):
-            d2 = (v[j, 0] - cx) ** 2 + (v[j, 1] - cy) ** 2 + (v[j, 2] - cz) ** 2
-            if d2 < lim:
-                z += np.exp(-d2 * inv) * A[j]
-        Z[a] = z
-        f0 = s0[a] / z
-        f1 = s1[a] / z
-        for j in range(n):
-            d2 = (v[j, 0] - cx) ** 2 + (v[j, 1] - cy) ** 2 + (v[j, 2] - cz) ** 2
-            if d2 < lim:
-                g = np.exp(-d2 * inv) * A[j]
-                eta0[j] += f0 * g
-                eta1[j] += f1 * g
-    return eta0, eta1, Z
-
-
-@njit(cache=True)
 def _fill_laplacian(cot, f, slot_ij, slot_ji, slot_diag, nnz):
     """Values of the pinned, permuted stiffness matrix in its fixed CSC pattern."""
     data = np.zeros(nnz)
@@ -159,156 +135,396 @@ def _fill_laplacian(cot, f, slot_ij, slot_ji, slot_diag, nnz):
     return data
 
 
+# -- stale-factor preconditioned conjugate gradients --------------------------
 @njit(cache=True)
-def _corner_derivs(v, a, b, c, out):
-    """Derivatives of cot, angle and |cross| at corner a of triangle (a, b, c).
+def _ldl_apply(Lp, Li, Lx, Dinv, B):
+    """In place ``B <- (L D L^T)^-1 B`` for (N, 1) or (N, 2) ``B``.
 
-    ``out[q, m, d]``: quantity q (0 cot, 1 angle, 2 |u x w|) w.r.t. vertex m
-    (0: a, 1: b, 2: c), component d.  Returns (cot, angle, |u x w|).
+    ``L`` is unit lower triangular in CSC form with the diagonal stored first
+    in each column (it is skipped); ``Dinv`` is ``1 / diag(D)``.
     """
-    ux = v[b, 0] - v[a, 0]; uy = v[b, 1] - v[a, 1]; uz = v[b, 2] - v[a, 2]
-    wx = v[c, 0] - v[a, 0]; wy = v[c, 1] - v[a, 1]; wz = v[c, 2] - v[a, 2]
-    dot = ux * wx + uy * wy + uz * wz
-    nx = uy * wz - uz * wy
-    ny = uz * wx - ux * wz
-    nz = ux * wy - uy * wx
-    s = np.sqrt(nx * nx + ny * ny + nz * nz)
-    nx /= s; ny /= s; nz /= s
-    # ds/du = w x nh, ds/dw = nh x u
-    dsu0 = wy * nz - wz * ny; dsu1 = wz * nx - wx * nz; dsu2 = wx * ny - wy * nx
-    dsw0 = ny * uz - nz * uy; dsw1 = nz * ux - nx * uz; dsw2 = nx * uy - ny * ux
-    cot = dot / s
-    den = s * s + dot * dot
-    du = (dsu0, dsu1, dsu2)
-    dw = (dsw0, dsw1, dsw2)
-    uu = (ux, uy, uz)
-    ww = (wx, wy, wz)
-    for d in range(3):
-        # cot = dot / s
-        gcu = (ww[d] - cot * du[d]) / s
-        gcw = (uu[d] - cot * dw[d]) / s
-        # angle = atan2(s, dot)
-        gau = (dot * du[d] - s * ww[d]) / den
-        gaw = (dot * dw[d] - s * uu[d]) / den
-        out[0, 1, d] = gcu; out[0, 2, d] = gcw; out[0, 0, d] = -gcu - gcw
-        out[1, 1, d] = gau; out[1, 2, d] = gaw; out[1, 0, d] = -gau - gaw
-        out[2, 1, d] = du[d]; out[2, 2, d] = dw[d]; out[2, 0, d] = -du[d] - dw[d]
-    return cot, np.arctan2(s, dot), s
+    N = B.shape[0]
+    if B.shape[1] == 2:
+        for j in range(N):
+            b0 = B[j, 0]
+            b1 = B[j, 1]
+            for k in range(Lp[j] + 1, Lp[j + 1]):
+                i = Li[k]
+                l = Lx[k]
+                B[i, 0] -= l * b0
+                B[i, 1] -= l * b1
+        for j in range(N - 1, -1, -1):
+            s0 = B[j, 0] * Dinv[j]
+            s1 = B[j, 1] * Dinv[j]
+            for k in range(Lp[j] + 1, Lp[j + 1]):
+                i = Li[k]
+                l = Lx[k]
+                s0 -= l * B[i, 0]
+                s1 -= l * B[i, 1]
+            B[j, 0] = s0
+            B[j, 1] = s1
+    else:
+        for c in range(B.shape[1]):
+            for j in range(N):
+                b0 = B[j, c]
+                for k in range(Lp[j] + 1, Lp[j + 1]):
+                    B[Li[k], c] -= Lx[k] * b0
+            for j in range(N - 1, -1, -1):
+                s0 = B[j, c] * Dinv[j]
+                for k in range(Lp[j] + 1, Lp[j + 1]):
+                    s0 -= Lx[k] * B[Li[k], c]
+                B[j, c] = s0
 
 
 @njit(cache=True)
-def _geometry_adjoint(v, f, sigma, p, wA):
-    """Gradient of ``-p.(L sigma) + p.K + wA.A`` with respect to the vertices.
+def _sorted_diagonal_first(Lp, Li):
+    """Whether each CSC column has ascending rows starting with its diagonal."""
+    for j in range(Lp.shape[0] - 1):
+        if Lp[j + 1] <= Lp[j] or Li[Lp[j]] != j:
+            return False
+        for k in range(Lp[j] + 1, Lp[j + 1]):
+            if Li[k] <= Li[k - 1]:
+                return False
+    return True
 
-    Here the stiffness ``L``, the angle deficit ``K`` and the mixed areas ``A``
-    are functions of ``v``; ``sigma``, ``p`` and ``wA`` are held fixed.
+
+@njit(cache=True)
+def _spmv(indptr, indices, data, X, Y):
+    """``Y <- M X`` for the symmetric matrix ``M`` in CSC form, (N, r) arrays."""
+    N, r = X.shape
+    for i in range(N):
+        for c in range(r):
+            Y[i, c] = 0.0
+    for j in range(N):
+        for k in range(indptr[j], indptr[j + 1]):
+            i = indices[k]
+            a = data[k]
+            for c in range(r):
+                Y[i, c] += a * X[j, c]
+
+
+@njit(cache=True)
+def _pcg(indptr, indices, data, Lp, Li, Lx, Dinv, B, X, tol, max_apply):
+    """Conjugate gradients on ``M X = B`` (column by column, shared preconditioner).
+
+    ``X`` holds the initial guess on entry and the solution on exit.  The
+    preconditioner is a Cholesky factor ``L D L^T`` of a nearby matrix, so the
+    preconditioned residual ``z = (L D L^T)^-1 r`` is the error ``M^-1 r`` up
+    to a relative ``e = |I - (L D L^T)^-1 M|``, and ``x + z`` has error
+    ``<= e |z|``.  CG contracts ``|z|`` by ``rho ~ e / 2`` per step, so a
+    column stops when ``min(1, 10 rho) |z| <= tol |x|`` (``rho`` the last
+    contraction, 1 before the first step) and returns ``x + z``.  Returns
+    (preconditioner applications, worst contraction, converged).
+    """
+    N, r = B.shape
+    R = np.empty((N, r))
+    Z = np.empty((N, r))
+    P = np.empty((N, r))
+    Q = np.empty((N, r))
+    _spmv(indptr, indices, data, X, Q)
+    for i in range(N):
+        for c in range(r):
+            R[i, c] = B[i, c] - Q[i, c]
+            Z[i, c] = R[i, c]
+    _ldl_apply(Lp, Li, Lx, Dinv, Z)
+    napply = 1
+    done = np.zeros(r, dtype=np.bool_)
+    rz = np.zeros(r)
+    zprev = np.zeros(r)
+    ratio = 0.0
+    for c in range(r):
+        zz = 0.0
+        xx = 0.0
+        s = 0.0
+        for i in range(N):
+            zz += Z[i, c] * Z[i, c]
+            xx += X[i, c] * X[i, c]
+            s += R[i, c] * Z[i, c]
+        zprev[c] = np.sqrt(zz)
+        rz[c] = s
+        # a zero initial guess has nothing to compare with: iterate at least once
+        if zz <= tol * tol * xx and xx > 0.0 or zz == 0.0:
+            done[c] = True
+            for i in range(N):
+                X[i, c] += Z[i, c]
+        for i in range(N):
+            P[i, c] = Z[i, c]
+    while not done.all() and napply < max_apply:
+        _spmv(indptr, indices, data, P, Q)
+        for c in range(r):
+            if done[c]:
+                for i in range(N):
+                    R[i, c] = 0.0
+                continue
+            pq = 0.0
+            for i in range(N):
+                pq += P[i, c] * Q[i, c]
+            alpha = rz[c] / pq
+            for i in range(N):
+                X[i, c] += alpha * P[i, c]
+                R[i, c] -= alpha * Q[i, c]
+        for i in range(N):
+            for c in range(r):
+                Z[i, c] = R[i, c]
+        _ldl_apply(Lp, Li, Lx, Dinv, Z)
+        napply += 1
+        for c in range(r):
+            if done[c]:
+                continue
+            zz = 0.0
+            xx = 0.0
+            s = 0.0
+            for i in range(N):
+                zz += Z[i, c] * Z[i, c]
+                xx += X[i, c] * X[i, c]
+                s += R[i, c] * Z[i, c]
+            zn = np.sqrt(zz)
+            rho = zn / zprev[c] if zprev[c] > 0.0 else 1.0
+            ratio = max(ratio, rho)
+            zprev[c] = zn
+            # error left after adding z: |E z| with |E| ~ 2 rho; trusted while rho < 0.1
+            est = zn * min(1.0, 10.0 * rho)
+            if est * est <= tol * tol * xx:
+                done[c] = True
+                for i in range(N):
+                    X[i, c] += Z[i, c]
+            else:
+                beta = s / rz[c]
+                rz[c] = s
+                for i in range(N):
+                    P[i, c] = Z[i, c] + beta * P[i, c]
+    return napply, ratio, done.all()
+
+
+@njit(cache=True)
+def _charge_kernel(v, A, dv, core_abs, s0, s1, cut):
+    """Integrated charge per vertex, split as eta0 + Phi * eta1.
+
+    Returns eta0 (n,), eta1 (n,), Z (k,) the normalisers ``sum_j w_j A_j``
+    (1 for point charges), and the Gaussian weights kept for the adjoint:
+    defect ``a`` has vertices ``idx[start[a]:start[a+1]]`` (ascending) with
+    weights ``w`` (``exp(-d^2 / 2 r0^2)``, without the area).
     """
     n = v.shape[0]
-    g = np.zeros((n, 3))
-    out = np.empty((3, 3, 3))
-    cotv = np.empty(3)
-    for t in range(f.shape[0]):
-        # corner quantities
+    k = dv.shape[0]
+    eta0 = np.zeros(n)
+    eta1 = np.zeros(n)
+    Z = np.ones(k)
+    start = np.zeros(k + 1, dtype=np.int64)
+    cap = 4 * n
+    idx = np.empty(cap, dtype=np.int64)
+    wt = np.empty(cap)
+    m = 0
+    for a in range(k):
+        start[a] = m
+        c = dv[a]
+        r0 = core_abs[a]
+        if r0 <= 0.0:
+            eta0[c] += s0[a]
+            eta1[c] += s1[a]
+            continue
+        inv = 1.0 / (2.0 * r0 * r0)
+        lim = (cut * r0) ** 2
+        cx = v[c, 0]; cy = v[c, 1]; cz = v[c, 2]
+        if m + n > cap:
+            cap = 2 * cap + n
+            idx2 = np.empty(cap, dtype=np.int64)
+            wt2 = np.empty(cap)
+            idx2[:m] = idx[:m]
+            wt2[:m] = wt[:m]
+            idx = idx2
+            wt = wt2
+        z = 0.0
+        m0 = m
+        for j in range(n):
+            d2 = (v[j, 0] - cx) ** 2 + (v[j, 1] - cy) ** 2 + (v[j, 2] - cz) ** 2
+            if d2 < lim:
+                w = np.exp(-d2 * inv)
+                z += w * A[j]
+                idx[m] = j
+                wt[m] = w
+                m += 1
+        Z[a] = z
+        f0 = s0[a] / z
+        f1 = s1[a] / z
+        for q in range(m0, m):
+            j = idx[q]
+            g = wt[q] * A[j]
+            eta0[j] += f0 * g
+            eta1[j] += f1 * g
+    start[k] = m
+    return eta0, eta1, Z, start, idx[:m].copy(), wt[:m].copy()
+
+
+@njit(cache=True)
+def _geometry_kernel(v, f):
+    """Cotangents (m, 3), mixed Voronoi areas (n,) and angle deficits (n,) in one pass.
+
+    Bit-identical to ``_cotangents``, ``_mixed_areas`` and ``_angle_sums`` of
+    :mod:`relax.geometry` (same expressions, same accumulation order).
+    """
+    n = v.shape[0]
+    m = f.shape[0]
+    cot = np.empty((m, 3))
+    A = np.zeros(n)
+    s = np.zeros(n)
+    for t in range(m):
+        c0x = 0.0; c0y = 0.0; c0z = 0.0
         obtuse = -1
         for k in range(3):
-            a = f[t, k]
-            b = f[t, (k + 1) % 3]
-            c = f[t, (k + 2) % 3]
-            ux = v[b, 0] - v[a, 0]; uy = v[b, 1] - v[a, 1]; uz = v[b, 2] - v[a, 2]
-            wx = v[c, 0] - v[a, 0]; wy = v[c, 1] - v[a, 1]; wz = v[c, 2] - v[a, 2]
-            nx = uy * wz - uz * wy; ny = uz * wx - ux * wz; nz = ux * wy - uy * wx
-            cotv[k] = (ux * wx + uy * wy + uz * wz) / np.sqrt(nx * nx + ny * ny + nz * nz)
+            p = f[t, k]
+            q = f[t, (k + 1) % 3]
+            r = f[t, (k + 2) % 3]
+            ux = v[q, 0] - v[p, 0]; uy = v[q, 1] - v[p, 1]; uz = v[q, 2] - v[p, 2]
+            wx = v[r, 0] - v[p, 0]; wy = v[r, 1] - v[p, 1]; wz = v[r, 2] - v[p, 2]
+            dot = ux * wx + uy * wy + uz * wz
+            cx = uy * wz - uz * wy
+            cy = uz * wx - ux * wz
+            cz = ux * wy - uy * wx
+            if k == 0:
+                c0x = cx; c0y = cy; c0z = cz
+            ck = dot / np.sqrt(cx * cx + cy * cy + cz * cz)
+            cot[t, k] = ck
+            if ck < 0.0:
+                obtuse = k
+        if obtuse < 0:
+            for k in range(3):
+                i = f[t, k]
+                j = f[t, (k + 1) % 3]
+                l = f[t, (k + 2) % 3]
+                dij = 0.0
+                dil = 0.0
+                for d in range(3):
+                    dij += (v[j, d] - v[i, d]) ** 2
+                    dil += (v[l, d] - v[i, d]) ** 2
+                A[i] += 0.125 * (dij * cot[t, (k + 2) % 3] + dil * cot[t, (k + 1) % 3])
+        else:
+            fa = 0.5 * np.sqrt(c0x ** 2 + c0y ** 2 + c0z ** 2)
+            for k in range(3):
+                if k == obtuse:
+                    A[f[t, k]] += 0.5 * fa
+                else:
+                    A[f[t, k]] += 0.25 * fa
+        for k in range(3):
+            s[f[t, k]] += np.arctan2(1.0, cot[t, k])
+    K = 2.0 * np.pi - s
+    return cot, A, K
+
+
+@njit(cache=True)
+def _geometry_adjoint(v, f, sigma, p, wA, cvol, g):
+    """Add to ``g`` the gradient of ``-p.(L sigma) + p.K + wA.A + cvol V``.
+
+    Here the stiffness ``L``, the angle deficit ``K``, the mixed areas ``A``
+    and the enclosed volume ``V`` are functions of ``v``; ``sigma``, ``p``,
+    ``wA`` and ``cvol`` are held fixed.  Per corner ``k`` with edges
+    ``u = x_b - x_a``, ``w = x_c - x_a``, ``s = |u x w|`` (twice the area),
+    ``cot = u.w / s`` and ``angle = atan2(s, u.w)``, a coefficient ``C`` of
+    ``d cot`` and ``G`` of ``d angle`` (and ``S`` of ``d s``) give
+    ``d/du = alpha w + beta ds/du`` and ``d/dw = alpha u + beta ds/dw`` with
+    ``alpha = C / s - G s / (s^2 + (u.w)^2)`` and
+    ``beta = -C cot / s + G u.w / (s^2 + (u.w)^2) + S``.
+    """
+    cotv = np.empty(3)
+    dotv = np.empty(3)
+    for t in range(f.shape[0]):
+        i0 = f[t, 0]; i1 = f[t, 1]; i2 = f[t, 2]
+        # u, w of corner 0; the unit normal and s are shared by the corners
+        ux = v[i1, 0] - v[i0, 0]; uy = v[i1, 1] - v[i0, 1]; uz = v[i1, 2] - v[i0, 2]
+        wx = v[i2, 0] - v[i0, 0]; wy = v[i2, 1] - v[i0, 1]; wz = v[i2, 2] - v[i0, 2]
+        nx = uy * wz - uz * wy; ny = uz * wx - ux * wz; nz = ux * wy - uy * wx
+        s = np.sqrt(nx * nx + ny * ny + nz * nz)
+        nx /= s; ny /= s; nz /= s
+        obtuse = -1
+        for k in range(3):
+            a = f[t, k]; b = f[t, (k + 1) % 3]; c = f[t, (k + 2) % 3]
+            dotv[k] = ((v[b, 0] - v[a, 0]) * (v[c, 0] - v[a, 0]) + (v[b, 1] - v[a, 1]) * (v[c, 1] - v[a, 1])
+                       + (v[b, 2] - v[a, 2]) * (v[c, 2] - v[a, 2]))
+            cotv[k] = dotv[k] / s
             if cotv[k] < 0.0:
                 obtuse = k
+        sarea = 0.0
+        if obtuse >= 0:
+            # obtuse triangle: area split 1/2 (obtuse corner), 1/4, 1/4; area = s / 2
+            wsum = 0.0
+            for m in range(3):
+                if m == obtuse:
+                    wsum += 0.5 * wA[f[t, m]]
+                else:
+                    wsum += 0.25 * wA[f[t, m]]
+            sarea = 0.5 * wsum
         for k in range(3):
-            a = f[t, k]
-            b = f[t, (k + 1) % 3]
-            c = f[t, (k + 2) % 3]
-            cot, ang, s = _corner_derivs(v, a, b, c, out)
-            # coefficient of d cot_k: Laplacian term -1/2 (p_b - p_c)(sigma_b - sigma_c)
-            ccot = -0.5 * (p[b] - p[c]) * (sigma[b] - sigma[c])
-            # coefficient of d angle_k: K_a = 2 pi - sum angles
-            cang = -p[a]
-            carea = 0.0
+            a = f[t, k]; b = f[t, (k + 1) % 3]; c = f[t, (k + 2) % 3]
+            ux = v[b, 0] - v[a, 0]; uy = v[b, 1] - v[a, 1]; uz = v[b, 2] - v[a, 2]
+            wx = v[c, 0] - v[a, 0]; wy = v[c, 1] - v[a, 1]; wz = v[c, 2] - v[a, 2]
+            dot = dotv[k]
+            cot = cotv[k]
+            # Laplacian term -1/2 (p_b - p_c)(sigma_b - sigma_c) per unit cot; K_a = 2 pi - sum angles
+            C = -0.5 * (p[b] - p[c]) * (sigma[b] - sigma[c])
+            G = -p[a]
             if obtuse < 0:
                 # Voronoi: A_b, A_c += |x_b - x_c|^2 cot_k / 8
-                ex = v[c, 0] - v[b, 0]; ey = v[c, 1] - v[b, 1]; ez = v[c, 2] - v[b, 2]
-                e2 = ex * ex + ey * ey + ez * ez
+                ex = wx - ux; ey = wy - uy; ez = wz - uz
                 wbc = (wA[b] + wA[c]) * 0.125
-                ccot += wbc * e2
+                C += wbc * (ex * ex + ey * ey + ez * ez)
                 ce = 2.0 * wbc * cot
                 g[c, 0] += ce * ex; g[c, 1] += ce * ey; g[c, 2] += ce * ez
                 g[b, 0] -= ce * ex; g[b, 1] -= ce * ey; g[b, 2] -= ce * ez
-            elif k == 0:
-                # obtuse triangle: area split 1/2 (obtuse corner), 1/4, 1/4; S = s / 2
-                wsum = 0.0
-                for m in range(3):
-                    if m == obtuse:
-                        wsum += 0.5 * wA[f[t, m]]
-                    else:
-                        wsum += 0.25 * wA[f[t, m]]
-                carea = 0.5 * wsum
-            idx = (a, b, c)
-            for m in range(3):
-                vm = idx[m]
-                for d in range(3):
-                    g[vm, d] += ccot * out[0, m, d] + cang * out[1, m, d] + carea * out[2, m, d]
-    return g
+            den = s * s + dot * dot
+            alpha = C / s - G * s / den
+            beta = -C * cot / s + G * dot / den
+            if k == 0:
+                beta += sarea
+            # ds/du = w x nh, ds/dw = nh x u
+            dux = wy * nz - wz * ny; duy = wz * nx - wx * nz; duz = wx * ny - wy * nx
+            dwx = ny * uz - nz * uy; dwy = nz * ux - nx * uz; dwz = nx * uy - ny * ux
+            gbx = alpha * wx + beta * dux; gby = alpha * wy + beta * duy; gbz = alpha * wz + beta * duz
+            gcx = alpha * ux + beta * dwx; gcy = alpha * uy + beta * dwy; gcz = alpha * uz + beta * dwz
+            g[b, 0] += gbx; g[b, 1] += gby; g[b, 2] += gbz
+            g[c, 0] += gcx; g[c, 1] += gcy; g[c, 2] += gcz
+            g[a, 0] -= gbx + gcx; g[a, 1] -= gby + gcy; g[a, 2] -= gbz + gcz
+            if cvol != 0.0:
+                q = cvol / 6.0
+                g[a, 0] += q * (v[b, 1] * v[c, 2] - v[b, 2] * v[c, 1])
+                g[a, 1] += q * (v[b, 2] * v[c, 0] - v[b, 0] * v[c, 2])
+                g[a, 2] += q * (v[b, 0] * v[c, 1] - v[b, 1] * v[c, 0])
 
 
 @njit(cache=True)
-def _gaussian_adjoint(v, A, dv, core, R, s, Z, p, cut, wA, g):
+def _gaussian_adjoint(v, A, dv, core, R, s, Z, p, start, idx, wt, wA, g):
     """Add the Gaussian-core part of ``-p . d eta`` to ``wA`` and ``g``.
 
-    ``s`` are the charges at the current flux.  Returns the coefficient of
-    ``dR`` (the core sizes are ``core * R``).
+    ``s`` are the charges at the current flux; ``start, idx, wt`` the weights
+    of :func:`_charge_kernel`.  Returns the coefficient of ``dR`` (the core
+    sizes are ``core * R``).
     """
-    n = v.shape[0]
     cR = 0.0
     for a in range(dv.shape[0]):
         if core[a] <= 0.0:
             continue
         r0 = core[a] * R
-        inv = 1.0 / (2.0 * r0 * r0)
-        lim = (cut * r0) ** 2
         c = dv[a]
         cx = v[c, 0]; cy = v[c, 1]; cz = v[c, 2]
         # pbar = sum_j p_j w_j A_j / Z
         pbar = 0.0
-        for j in range(n):
-            d2 = (v[j, 0] - cx) ** 2 + (v[j, 1] - cy) ** 2 + (v[j, 2] - cz) ** 2
-            if d2 < lim:
-                pbar += p[j] * np.exp(-d2 * inv) * A[j]
+        for q in range(start[a], start[a + 1]):
+            j = idx[q]
+            pbar += p[j] * wt[q] * A[j]
         pbar /= Z[a]
         fac = -s[a] / Z[a]
-        for j in range(n):
+        for q in range(start[a], start[a + 1]):
+            j = idx[q]
+            w = wt[q]
             dx = v[j, 0] - cx; dy = v[j, 1] - cy; dz = v[j, 2] - cz
             d2 = dx * dx + dy * dy + dz * dz
-            if d2 < lim:
-                w = np.exp(-d2 * inv)
-                h = fac * (p[j] - pbar)
-                wA[j] += h * w
-                G = h * w * A[j]          # coefficient of d ln w_j
-                q = -G / (r0 * r0)        # d ln w / d x_j = -(x_j - x_c) / r0^2
-                g[j, 0] += q * dx; g[j, 1] += q * dy; g[j, 2] += q * dz
-                g[c, 0] -= q * dx; g[c, 1] -= q * dy; g[c, 2] -= q * dz
-                cR += G * d2 / (r0 * r0 * r0) * core[a]
+            h = fac * (p[j] - pbar)
+            wA[j] += h * w
+            G = h * w * A[j]          # coefficient of d ln w_j
+            qq = -G / (r0 * r0)       # d ln w / d x_j = -(x_j - x_c) / r0^2
+            g[j, 0] += qq * dx; g[j, 1] += qq * dy; g[j, 2] += qq * dz
+            g[c, 0] -= qq * dx; g[c, 1] -= qq * dy; g[c, 2] -= qq * dz
+            cR += G * d2 / (r0 * r0 * r0) * core[a]
     return cR
-
-
-@njit(cache=True)
-def _volume_gradient(v, f):
-    n = v.shape[0]
-    g = np.zeros((n, 3))
-    for t in range(f.shape[0]):
-        for k in range(3):
-            a = f[t, k]
-            b = f[t, (k + 1) % 3]
-            c = f[t, (k + 2) % 3]
-            g[a, 0] += (v[b, 1] * v[c, 2] - v[b, 2] * v[c, 1]) / 6.0
-            g[a, 1] += (v[b, 2] * v[c, 0] - v[b, 0] * v[c, 2]) / 6.0
-            g[a, 2] += (v[b, 0] * v[c, 1] - v[b, 1] * v[c, 0]) / 6.0
-    return g
 
 
 @njit(cache=True)
@@ -537,7 +753,7 @@ def charge_density(vertices, faces, defects, defect_vertices, areas=None):
     if areas.shape != (len(v),):
         raise StressError(f"areas must have shape ({len(v)},), got {areas.shape}")
     R, _ = _radius(v, f)
-    eta0, eta1, _ = _charge_kernel(v, areas, dv, defects.core * R, s0, s1, GAUSS_CUTOFF)
+    eta0, eta1 = _charge_kernel(v, areas, dv, defects.core * R, s0, s1, GAUSS_CUTOFF)[:2]
     return eta0, eta1
 
 
@@ -545,9 +761,43 @@ class StressSolver:
     """Stress solver for a fixed connectivity and defect assignment.
 
     Construction does the symbolic work once (edge list, nested-dissection
-    ordering, sparsity pattern of the pinned stiffness matrix); each call to
+    ordering, sparsity pattern of the pinned stiffness matrix).  Each call to
     :meth:`solve` or :meth:`energy_and_gradient` assembles the matrix for the
-    given positions and does one sparse LU factorisation.
+    given positions and solves with it in one of two ways:
+
+    - *direct*: a sparse LU factorisation of the current matrix (SuperLU) and
+      triangular solves.  The first call, and the first after :meth:`reset`,
+      is always direct, so a one-shot solve (:func:`solve_stress`) is exactly
+      one factorisation.
+    - *reuse* (``reuse=True``, the default): the factorisation kept from the
+      last direct call (of the matrix at the *anchor* positions) preconditions
+      conjugate gradients on the current, nearby matrix.  Each system is solved
+      until the preconditioned residual, which is the error up to a relative
+      ``|I - (L D L^T)^-1 M|``, predicts an error below ``tol`` (``tol_adjoint``
+      for the adjoint) times the solution once it is added.  The previous
+      call's solutions are the initial guesses; sigma0 and sigma1 are solved
+      together (one preconditioner sweep for both).
+
+    Refactorisation policy (a deterministic function of the call sequence
+    since construction or :meth:`reset`):
+
+    - a call on the reuse path whose CG contracted the error by less than
+      ``refactor_contraction`` per step (the contraction measures how far the
+      matrix has drifted from the anchor: ~1e-3 after steps of 1e-4 edge,
+      ~1e-2 after 1e-3), or that needed more than ``refactor_apply``
+      preconditioner applications for any system, marks the factor stale;
+      the *next* call factorises (and is direct);
+    - a system that does not converge within ``max_apply`` applications is
+      re-solved directly at once (refactorising at the current positions).
+
+    Results therefore depend on the solver's history (elimination order,
+    anchor, initial guesses) at the ~1e-13 level, and are a deterministic
+    function of the construction positions and the call sequence.  For
+    bit-identical restarts save :meth:`get_state` with a checkpoint and rebuild
+    with :meth:`from_state` (it refactorises at the saved anchor, bit for bit).
+    The wrappers of :mod:`relax.energy.stretching` do this for their cache.
+    :attr:`stats` counts calls, factorisations and preconditioner applications;
+    :attr:`last` describes the last call.
 
     Parameters
     ----------
@@ -561,9 +811,33 @@ class StressSolver:
         Vertex carrying each defect; fixed for the solver's life.
     leaf : int
         Leaf size of the nested dissection.
+    reuse : bool
+        Reuse factorisations across calls (default True); False factorises
+        every call (the old behaviour).
+    tol : float
+        Relative accuracy of sigma0, sigma1 on the reuse path (default 1e-13;
+        the energy then agrees with the direct solve to ~1e-14).
+    tol_adjoint : float
+        The same for the adjoint ``p`` (default 1e-13: the gradient agrees
+        with the direct solve to ~1e-12; 1e-12 saves ~0.3 preconditioner
+        applications per call and gives ~3e-12, still below the ~5e-11 by
+        which direct solves with two different elimination orders differ).
+    refactor_contraction : float
+        Mark the factor stale when the worst CG contraction of a call exceeds
+        this (default 0.05).
+    refactor_apply : int
+        Mark the factor stale when a system needed more preconditioner
+        applications than this (default 8).
+    max_apply : int
+        Give up conjugate gradients after this many applications and solve
+        directly (default 25).
+    perm : (n,) int64, optional
+        Elimination order to use instead of computing the nested dissection
+        (as :attr:`perm` of another solver; ``vertices`` is then unused).
     """
 
-    def __init__(self, vertices, faces, defects, defect_vertices, leaf=64):
+    def __init__(self, vertices, faces, defects, defect_vertices, leaf=64, reuse=True, tol=1e-13,
+                 tol_adjoint=1e-13, refactor_contraction=0.05, refactor_apply=8, max_apply=25, perm=None):
         v, f = _arrays(vertices, faces)
         self.n = n = len(v)
         self.faces = f = f.copy()          # own copies: callers may reuse their arrays
@@ -571,10 +845,27 @@ class StressSolver:
         dv, self.s0, self.s1 = _check_defects(defects, defect_vertices, n)
         self.dv = dv.copy()
         self.core = np.ascontiguousarray(defects.core, dtype=np.float64)
+        for name, t in (("tol", tol), ("tol_adjoint", tol_adjoint)):
+            if not (np.isfinite(t) and 0.0 < t < 1e-6):
+                raise StressError(f"{name} must be in (0, 1e-6), got {t}")
+        if int(refactor_apply) < 1 or int(max_apply) < int(refactor_apply):
+            raise StressError(f"need 1 <= refactor_apply <= max_apply, got {refactor_apply}, {max_apply}")
+        if not 0.0 < refactor_contraction < 1.0:
+            raise StressError(f"refactor_contraction must be in (0, 1), got {refactor_contraction}")
+        self.reuse = bool(reuse)
+        self.tol = float(tol)
+        self.tol_adjoint = float(tol_adjoint)
+        self.refactor_contraction = float(refactor_contraction)
+        self.refactor_apply = int(refactor_apply)
+        self.max_apply = int(max_apply)
         edges, corner_edge = _edges(f, n)
-        perm = nested_dissection_order(v, edges, leaf=leaf)
-        if len(perm) != n or not np.array_equal(np.sort(perm), np.arange(n)):
-            raise StressError("internal error: nested dissection did not return a permutation")
+        if perm is None:
+            perm = nested_dissection_order(v, edges, leaf=leaf)
+        perm = np.array(perm, dtype=np.int64)
+        if perm.shape != (n,) or not np.array_equal(np.sort(perm), np.arange(n)):
+            raise StressError("perm is not a permutation of the vertices" if perm is not None else
+                              "internal error: nested dissection did not return a permutation")
+        self.perm = perm
         # pin the last vertex in the elimination order
         self.pinned = int(perm[-1])
         self.keep = np.ascontiguousarray(perm[:-1])
@@ -608,27 +899,139 @@ class StressSolver:
         first = np.roll(f, -1, axis=1) < np.roll(f, -2, axis=1)   # f[k+1] < f[k+2]
         self.slot_ij = np.ascontiguousarray(np.where(first, lo[corner_edge], hi[corner_edge]))
         self.slot_ji = np.ascontiguousarray(np.where(first, hi[corner_edge], lo[corner_edge]))
+        self.stats = {"calls": 0, "factorizations": 0, "applications": 0, "fallbacks": 0}
+        self.last = {}
+        self.reset()
+
+    # -- reuse state ----------------------------------------------------------
+    def reset(self):
+        """Forget the kept factorisation and initial guesses: the next call factorises."""
+        self._lu = None          # SuperLU of the matrix at the anchor
+        self._ldl = None         # (Lp, Li, Lx, Dinv) of the same factor
+        self._anchor = None      # positions it was computed at
+        self._stale = False      # factorise at the next call
+        self._warm = None        # (N, 3): last sigma0, sigma1 (pinned) and adjoint p
+        self._have_p = False     # whether column 2 of _warm holds an adjoint
+
+    def get_state(self):
+        """The history the results depend on, as plain arrays (for ``np.savez``).
+
+        Returns
+        -------
+        dict
+            ``perm`` (n,) int64 elimination order; ``anchor`` (n, 3) positions
+            of the kept factor (shape (0, 3) when none); ``warm`` (n - 1, 3)
+            initial guesses (shape (0, 3) when none); ``flags`` (2,) int64:
+            stale, adjoint guess valid.
+        """
+        none = np.zeros((0, 3))
+        return {"perm": self.perm.copy(),
+                "anchor": none if self._anchor is None else self._anchor.copy(),
+                "warm": none if self._warm is None else self._warm.copy(),
+                "flags": np.array([int(self._stale), int(self._have_p)], dtype=np.int64)}
+
+    def set_state(self, state):
+        """Restore :meth:`get_state` of a solver with the same ``perm``.
+
+        The kept factor is recomputed from the saved anchor positions, which
+        reproduces it bit for bit; later calls then give bit-identical results.
+        """
+        perm = np.asarray(state["perm"])
+        if not np.array_equal(perm, self.perm):
+            raise StressError("state is from a solver with a different elimination order (use from_state)")
+        self.reset()
+        anchor = np.asarray(state["anchor"], dtype=np.float64)
+        warm = np.asarray(state["warm"], dtype=np.float64)
+        flags = np.asarray(state["flags"])
+        if len(anchor):
+            v = self._check_vertices(anchor)
+            cot, _, _ = self._geometry(v)
+            self._set_factor(self._assemble(cot), v)
+        if len(warm):
+            if warm.shape != (self.N, 3):
+                raise StressError(f"warm start must have shape ({self.N}, 3), got {warm.shape}")
+            self._warm = np.array(warm)
+        self._stale = bool(flags[0])
+        self._have_p = bool(flags[1])
+
+    @classmethod
+    def from_state(cls, faces, defects, defect_vertices, state, **kwargs):
+        """A solver for ``faces`` in the state :meth:`get_state` returned."""
+        perm = np.asarray(state["perm"], dtype=np.int64)
+        dummy = np.zeros((len(perm), 3))
+        s = cls(dummy, faces, defects, defect_vertices, perm=perm, **kwargs)
+        s.set_state(state)
+        return s
 
     # -- internals ------------------------------------------------------------
     def _geometry(self, v):
-        f = self.faces
-        cot = _cotangents(v, f)
-        cross = _face_cross(v, f)
-        farea = 0.5 * np.sqrt((cross ** 2).sum(axis=1))
-        A = _mixed_areas(v, f, cot, farea)
-        K = 2.0 * np.pi - _angle_sums(v, f, cot)
-        return cot, A, K
+        return _geometry_kernel(v, self.faces)
 
-    def _factorize(self, cot):
-        data = _fill_laplacian(cot, self.faces, self.slot_ij, self.slot_ji, self.slot_diag, self.nnz)
+    def _assemble(self, cot):
+        return _fill_laplacian(cot, self.faces, self.slot_ij, self.slot_ji, self.slot_diag, self.nnz)
+
+    def _splu(self, data):
         M = sp.csc_matrix((data, self.indices, self.indptr), shape=(self.N, self.N))
         return spl.splu(M, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                         options=dict(SymmetricMode=True, Equil=False))
+
+    def _factorize(self, cot):
+        return self._splu(self._assemble(cot))
+
+    def _set_factor(self, data, v):
+        """Factorise the matrix ``data`` (at positions ``v``) and keep it."""
+        lu = self._splu(data)
+        self.stats["factorizations"] += 1
+        self._lu = lu
+        self._anchor = v.copy()
+        self._stale = False
+        self._ldl = None
+        if self.reuse:
+            ident = np.arange(self.N)
+            if np.array_equal(lu.perm_r, ident) and np.array_equal(lu.perm_c, ident):
+                L = lu.L
+                if not _sorted_diagonal_first(L.indptr, L.indices):
+                    L.sort_indices()
+                if _sorted_diagonal_first(L.indptr, L.indices):   # unit diagonal first in each column
+                    self._ldl = (L.indptr, L.indices, L.data, 1.0 / lu.U.diagonal())
+            # otherwise (never seen: no pivoting, natural order) every call stays direct
+        return lu
 
     def _solve(self, lu, rhs):
         """Pinned solve of ``L x = rhs`` for (n,) or (n, r) right-hand sides."""
         x = np.zeros(rhs.shape)
         x[self.keep] = lu.solve(np.ascontiguousarray(rhs[self.keep]))
+        return x
+
+    def _lsolve(self, ctx, rhs, cols, tol):
+        """Pinned solve of ``L x = rhs``, (n, r) -> (n, r), on the call's path.
+
+        ``ctx`` carries the call's assembled matrix, positions and path;
+        ``cols`` are the columns of the warm-start store these systems use.
+        """
+        b = np.ascontiguousarray(rhs[self.keep])
+        if not ctx["direct"]:
+            X = np.array(self._warm[:, cols])
+            Lp, Li, Lx, Dinv = self._ldl
+            napply, ratio, ok = _pcg(self.indptr, self.indices, ctx["data"], Lp, Li, Lx, Dinv, b, X,
+                                     tol, self.max_apply)
+            self.stats["applications"] += napply
+            ctx["applications"].append(int(napply))
+            ctx["contraction"] = max(ctx["contraction"], float(ratio))
+            if not ok:
+                # too far from the anchor: refactorise here and solve directly
+                self.stats["fallbacks"] += 1
+                self._set_factor(ctx["data"], ctx["v"])
+                ctx["direct"] = True
+                ctx["fallback"] = True
+        if ctx["direct"]:
+            X = self._lu.solve(b)
+        if self.reuse:
+            if self._warm is None:
+                self._warm = np.zeros((self.N, 3))
+            self._warm[:, cols] = X
+        x = np.zeros(rhs.shape)
+        x[self.keep] = X
         return x
 
     def _check_vertices(self, vertices):
@@ -644,13 +1047,24 @@ class StressSolver:
         f = self.faces
         cot, A, K = self._geometry(v)
         R, _ = _radius(v, f)
-        eta0, eta1, Z = _charge_kernel(v, A, self.dv, self.core * R, self.s0, self.s1, GAUSS_CUTOFF)
+        eta0, eta1, Z, *wts = _charge_kernel(v, A, self.dv, self.core * R, self.s0, self.s1, GAUSS_CUTOFF)
         gb = K.sum() - eta0.sum()
         if abs(gb) > 1e-8 * 4.0 * np.pi:
             raise StressError(
                 f"sum of angle deficits is {K.sum():.12g}, not 4 pi: the mesh is not a closed genus-0 surface")
-        lu = self._factorize(cot)
-        S = self._solve(lu, np.column_stack([K - eta0, -eta1]))
+        if phi is not None:
+            phi = float(phi)
+            if not np.isfinite(phi):
+                raise StressError(f"flux phi must be finite, got {phi}")
+        data = self._assemble(cot)
+        self.stats["calls"] += 1
+        direct = (not self.reuse or self._lu is None or self._stale or self._ldl is None
+                  or self._warm is None)
+        if direct:
+            self._set_factor(data, v)
+        ctx = {"data": data, "v": v, "direct": direct, "factorized": direct, "fallback": False,
+               "applications": [], "contraction": 0.0}
+        S = self._lsolve(ctx, np.column_stack([K - eta0, -eta1]), [0, 1], self.tol)
         Atot = A.sum()
         S -= (A @ S) / Atot
         s0v = np.ascontiguousarray(S[:, 0])
@@ -663,15 +1077,21 @@ class StressSolver:
             phi = -b / (2.0 * a) if a > 1e-300 else 0.0
         else:
             optimal = False
-            phi = float(phi)
-            if not np.isfinite(phi):
-                raise StressError(f"flux phi must be finite, got {phi}")
         sigma = s0v + phi * s1v
         energy = 0.5 * float(A @ (sigma * sigma))
         res = StressResult(sigma=sigma, phi=float(phi), energy=energy, eta=eta0 + phi * eta1,
                            coeffs=(a, b, c), areas=A, curvature=K, sigma0=s0v, sigma1=s1v,
                            phi_optimal=optimal, radius=R)
-        return res, lu, v, Z
+        return res, ctx, v, (Z, *wts)
+
+    def _finish(self, ctx):
+        """Apply the refactorisation policy after a call."""
+        if not ctx["direct"] and (max(ctx["applications"], default=0) > self.refactor_apply
+                                  or ctx["contraction"] > self.refactor_contraction):
+            self._stale = True
+        self.last = {"factorized": ctx["factorized"] or ctx["fallback"], "fallback": ctx["fallback"],
+                     "applications": tuple(ctx["applications"]), "contraction": ctx["contraction"],
+                     "stale": self._stale}
 
     # -- public ---------------------------------------------------------------
     def solve(self, vertices, phi=None):
@@ -687,7 +1107,9 @@ class StressSolver:
         -------
         StressResult
         """
-        return self._run(vertices, phi)[0]
+        res, ctx, _, _ = self._run(vertices, phi)
+        self._finish(ctx)
+        return res
 
     def energy_and_gradient(self, vertices, phi=None):
         """``E_S`` and its gradient with respect to all vertex positions.
@@ -706,20 +1128,23 @@ class StressSolver:
         gradient : (n, 3) float64
         result : StressResult
         """
-        res, lu, v, Z = self._run(vertices, phi)
+        res, ctx, v, (Z, start, idx, wt) = self._run(vertices, phi)
         f = self.faces
         A = res.areas
         sigma = res.sigma
-        p = self._solve(lu, A * sigma)
+        if not ctx["direct"] and not self._have_p:
+            self._warm[:, 2] = 0.0
+        p = self._lsolve(ctx, (A * sigma)[:, None], [2], self.tol_adjoint)[:, 0]
+        self._have_p = self.reuse
+        self._finish(ctx)
         p -= p.mean()
         wA = 0.5 * sigma * sigma
         g = np.zeros((self.n, 3))
         s = self.s0 + res.phi * self.s1
-        cR = _gaussian_adjoint(v, A, self.dv, self.core, res.radius, s, Z, p, GAUSS_CUTOFF, wA, g)
-        g += _geometry_adjoint(v, f, sigma, p, wA)
-        if cR != 0.0:
-            vol = 4.0 * np.pi / 3.0 * res.radius ** 3
-            g += (cR * res.radius / (3.0 * vol)) * _volume_gradient(v, f)
+        cR = _gaussian_adjoint(v, A, self.dv, self.core, res.radius, s, Z, p, start, idx, wt, wA, g)
+        # R = (3 V / 4 pi)^(1/3): dR = R dV / (3 V)
+        cvol = cR * res.radius / (3.0 * (4.0 * np.pi / 3.0 * res.radius ** 3)) if cR != 0.0 else 0.0
+        _geometry_adjoint(v, f, sigma, p, wA, cvol, g)
         return res.energy, g, res
 
 

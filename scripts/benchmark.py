@@ -16,9 +16,10 @@ one, and the ratio against a baseline measured in the same run:
 - ``geometric10k``: energy + gradient of E_W, E_H, E_C, E_G (and dV/dx) at
   10,242 vertices through the fused kernel.  Baseline: the five per-term
   modules called one after the other.  Target: <= 1 ms.
-- ``stretching10k``: E_S + gradient at 10,242 vertices with the solver's
-  symbolic set-up reused (assembly, factorisation, two solves and the adjoint
-  every call).  Baseline: the same from raw arrays.  Target: <= 20 ms.
+- ``stretching10k``: E_S + gradient at 10,242 vertices as the relaxer calls it: random walks of
+  small normal displacements (1e-4 and 1e-3 of the edge length per call) after a cache reset,
+  stale-factor PCG with refactorisations timed as they occur.  Baseline: the same calls
+  factorising every time.  Target: <= 20 ms (median per call).
 - ``relax2562``: the icosahedron-to-sphere relaxation (r = 0.5, Gamma = 3,
   Upsilon = Pi = 0) at 2,562 vertices to convergence.  Baseline: Surface
   Evolver on the same mesh, when installed.
@@ -145,23 +146,68 @@ def case_geometric10k(repeat):
 
 
 def case_stretching10k(repeat):
-    from relax.energy.stretching import stretching_energy_and_gradient
+    from relax.energy.stretching import reset_stretching_cache, stretching_energy_and_gradient
+    from relax.energy import stretching as _st
     from relax.stress import StressSolver
 
     v, f, d, dv = _template10k()
-    solver = StressSolver(v, f, d, dv)
+    edge = float(np.mean(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1)))
+    calls = max(40, 15 * repeat)
+    warm = StressSolver(v, f, d, dv)            # compile every kernel outside the timings
+    warm.energy_and_gradient(v)
+    warm.energy_and_gradient(v * (1 + 1e-6))
 
-    def ours():
-        return stretching_energy_and_gradient(v, f, d, dv, solver=solver)
+    def walk(rel, seed):
+        rng = np.random.default_rng(seed)
+        x, out = v.copy(), []
+        for _ in range(calls):
+            x = x + rel * edge * rng.standard_normal(v.shape)
+            out.append(x)
+        return out
 
-    def baseline():
-        return stretching_energy_and_gradient(v, f, d, dv, cache=False)
+    def sequences(xs):
+        """Per-call wall times through the relaxer's entry point (the wrapper's cache) after a reset,
+        and of the baseline on the same calls, interleaved so that both see the same machine load."""
+        reset_stretching_cache()
+        # the baseline is built like the cache's solver (ordering from the first call's positions):
+        # the pinned vertex changes the results at ~1e-12, the reuse path changes them at ~1e-13
+        base = StressSolver(xs[0], f, d, dv, reuse=False)
+        ts, tb, out, ref = [], [], [], []
+        for x in xs:
+            t0 = time.perf_counter()
+            out.append(stretching_energy_and_gradient(x, f, d, dv))
+            t1 = time.perf_counter()
+            ref.append(stretching_energy_and_gradient(x, f, d, dv, solver=base))
+            t2 = time.perf_counter()
+            ts.append(t1 - t0)
+            tb.append(t2 - t1)
+        return ts, tb, out, ref, dict(_st._LAST["solver"].stats)
 
-    t_ours = _times(ours, repeat * 2, warmup=2)
-    t_base = _times(baseline, repeat, warmup=1)
-    return {"case": "stretching10k", "what": f"E_S + gradient (adjoint), {len(v)} vertices, set-up reused",
-            "ours": t_ours, "baseline": t_base, "baseline_what": "the same from raw arrays (set-up each call)",
-            "ratio": t_base["median_s"] / t_ours["median_s"], "target_s": 20e-3}
+    def summary(t):
+        return {"median_s": statistics.median(t), "mean_s": statistics.fmean(t), "min_s": min(t),
+                "max_s": max(t), "runs": len(t)}
+
+    row = {"case": "stretching10k", "target_s": 20e-3, "sequences": {}}
+    for rel in (1e-4, 1e-3):
+        xs = walk(rel, seed=int(rel * 1e4) + 1)
+        ts, tb, out, ref, stats = sequences(xs)
+        err_e = max(abs(a[0] - b[0]) / abs(b[0]) for a, b in zip(out, ref))
+        err_g = max(np.linalg.norm(a[1] - b[1]) / np.linalg.norm(b[1]) for a, b in zip(out, ref))
+        t_ours, t_base = summary(ts), summary(tb)
+        row["sequences"][f"{rel:g}"] = {
+            "ours": t_ours, "baseline": t_base, "ratio": t_base["median_s"] / t_ours["median_s"],
+            "factorizations": stats["factorizations"], "calls": stats["calls"],
+            "preconditioner_applications_per_call": stats["applications"] / stats["calls"],
+            "fallbacks": stats["fallbacks"], "max_rel_err_energy": err_e, "max_rel_err_gradient": err_g}
+    main = row["sequences"]["0.001"]
+    row.update(ours=main["ours"], baseline=main["baseline"], ratio=main["ratio"],
+               what=(f"E_S + gradient, {len(v)} vertices, {calls}-call random walks (1e-4 and 1e-3 edge "
+                     f"per call) after a reset, stale-factor PCG, refactorisations timed as they occur; "
+                     f"row: 1e-3 walk ({main['factorizations']} factorisations), "
+                     f"1e-4: median {row['sequences']['0.0001']['ours']['median_s'] * 1e3:.2f} ms "
+                     f"({row['sequences']['0.0001']['factorizations']} factorisations)"),
+               baseline_what="the same calls factorising every time (reuse=False)")
+    return row
 
 
 def case_relax2562(repeat):

@@ -34,10 +34,12 @@ def test_run_writes_every_output(tmp_path):
     assert len(list((out / "snapshots").glob("*.vtu"))) >= 3
 
 
-def test_interrupted_run_resumes_to_the_same_result(tmp_path):
-    full = RunConfig(out=str(tmp_path / "full"), **BASE)
+@pytest.mark.parametrize("upsilon", [0.0, 4.0], ids=["bending", "with-stretching"])
+def test_interrupted_run_resumes_to_the_same_result(tmp_path, upsilon):
+    base = dict(BASE, upsilon=upsilon, gamma=1.0, r=3.0)
+    full = RunConfig(out=str(tmp_path / "full"), **base)
     res_full, _ = run_relaxation(full, handle_signals=False)
-    part = RunConfig(out=str(tmp_path / "part"), **BASE)
+    part = RunConfig(out=str(tmp_path / "part"), **base)
     res_part, s_part = run_relaxation(part, stop_after=37, handle_signals=False)
     assert s_part["status"] == "interrupted"
     assert (tmp_path / "part" / "checkpoint.npz").exists()

@@ -135,6 +135,180 @@ def test_gradient_speed_10k():
     d = ico_defects(0.04, 0.04)
     dv = snap_to_vertices(d.positions, v)
     t = time_stretching(v, f, d, dv, repeat=5, gradient=True)
-    # target 20 ms; measured ~35 ms with a reused solver (SuperLU factorisation ~25 ms)
+    # reuse_s factorises every call (~40 ms, SuperLU ~30 ms); the stale-factor path that the
+    # relaxer sees (~13-17 ms per call, target 20 ms) is timed by scripts/benchmark.py stretching10k
     assert t["reuse_s"] < 0.2, t
     assert t["fresh_s"] < 0.5, t
+
+
+# ----------------------------------------------------------------------------
+# reuse of a stale factorisation across calls (issue 4)
+# ----------------------------------------------------------------------------
+def _walk(v, f, rel, calls, seed):
+    """Positions of a random walk: each call moves every vertex by rel * edge length (normal)."""
+    edge = np.mean(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1))
+    rng = np.random.default_rng(seed)
+    out, x = [], v.copy()
+    for _ in range(calls):
+        x = x + rel * edge * rng.standard_normal(v.shape)
+        out.append(x)
+    return out
+
+
+@pytest.mark.parametrize("cores", ["point", "gauss"])
+@pytest.mark.parametrize("rel", [1e-4, 1e-3, 1e-2])
+def test_reuse_path_agrees_with_direct(cores, rel):
+    v, f, d, dv, _ = _setup("rounded_icosahedron", cores)
+    S = StressSolver(v, f, d, dv)
+    D = StressSolver(v, f, d, dv, reuse=False)
+    reused = 0
+    for i, x in enumerate(_walk(v, f, rel, 12, seed=5)):
+        phi = None if i % 3 else 0.3
+        e, g, r = S.energy_and_gradient(x, phi)
+        reused += not S.last["factorized"]
+        ed, gd, rd = D.energy_and_gradient(x, phi)
+        assert abs(e - ed) <= 1e-11 * abs(ed)
+        assert np.linalg.norm(g - gd) <= 1e-11 * np.linalg.norm(gd)
+        assert np.abs(r.sigma - rd.sigma).max() <= 1e-11 * np.abs(rd.sigma).max()
+        assert r.phi == pytest.approx(rd.phi, rel=1e-11, abs=1e-14)
+    assert reused >= 6, (reused, S.stats)
+    assert S.stats["applications"] > 0
+
+
+def test_first_call_is_the_direct_solve_bit_for_bit():
+    v, f, d, dv, S = _setup("perturbed_sphere", "gauss")
+    D = StressSolver(v, f, d, dv, reuse=False)
+    e, g, r = S.energy_and_gradient(v)
+    ed, gd, rd = D.energy_and_gradient(v)
+    assert S.last["factorized"] and e == ed and np.array_equal(g, gd) and np.array_equal(r.sigma, rd.sigma)
+    S.reset()
+    x = _walk(v, f, 1e-3, 1, seed=2)[0]
+    assert S.solve(x).energy == D.solve(x).energy and S.last["factorized"]
+
+
+@pytest.mark.parametrize("cores", ["point", "mixed"])
+@pytest.mark.parametrize("phi", [None, 0.3])
+def test_gradient_matches_central_differences_on_reuse_path(cores, phi):
+    v, f, d, dv, S = _setup("perturbed_sphere", cores)
+    S.energy_and_gradient(v)                         # factor at v
+    x = _walk(v, f, 3e-3, 1, seed=9)[0]
+    e, g, _ = S.energy_and_gradient(x, phi)
+    assert not S.last["factorized"], S.last
+    rng = np.random.default_rng(4)
+    h = 1e-6
+    worst = 0.0
+    for _ in range(3):
+        dirn = rng.standard_normal(v.shape)
+        ep = S.solve(x + h * dirn, phi).energy
+        em = S.solve(x - h * dirn, phi).energy
+        assert not S.last["factorized"]
+        fd = (ep - em) / (2 * h)
+        worst = max(worst, abs(float(np.sum(g * dirn)) - fd) / abs(fd))
+    assert worst < 1e-6, worst
+
+
+def test_refactor_policy():
+    v, f, d, dv, _ = _setup("rounded_icosahedron", "gauss")
+    D = StressSolver(v, f, d, dv, reuse=False)
+    # small steps: the factor is kept
+    S = StressSolver(v, f, d, dv)
+    for x in _walk(v, f, 1e-4, 6, seed=1):
+        S.energy_and_gradient(x)
+    assert S.stats["factorizations"] == 1 and S.stats["calls"] == 6, S.stats
+    # contraction above the threshold marks the factor stale; the next call factorises
+    S = StressSolver(v, f, d, dv, refactor_contraction=1e-6)
+    xs = _walk(v, f, 1e-3, 3, seed=1)
+    S.energy_and_gradient(xs[0])
+    S.energy_and_gradient(xs[1])
+    assert not S.last["factorized"] and S.last["stale"] and S.last["contraction"] > 1e-6
+    S.energy_and_gradient(xs[2])
+    assert S.last["factorized"] and not S.last["fallback"] and S.stats["factorizations"] == 2
+    # too many preconditioner applications: stale as well
+    S = StressSolver(v, f, d, dv, refactor_apply=1)
+    S.energy_and_gradient(xs[0])
+    S.energy_and_gradient(xs[1])
+    assert S.last["stale"] and max(S.last["applications"]) > 1
+    # a jump CG cannot follow within max_apply: refactorised and solved directly at once,
+    # bit-identical to a fresh factorisation
+    S = StressSolver(v, f, d, dv, refactor_apply=2, max_apply=2)
+    S.energy_and_gradient(v)
+    far = _walk(v, f, 5e-2, 1, seed=3)[0]
+    e, g, r = S.energy_and_gradient(far)
+    assert S.last["fallback"] and S.last["factorized"] and S.stats["factorizations"] == 2
+    assert e == D.solve(far).energy
+    # reset: the next call factorises
+    S.reset()
+    S.energy_and_gradient(far)
+    assert S.last["factorized"] and S.stats["factorizations"] == 3
+
+
+def test_reuse_is_a_deterministic_function_of_the_call_sequence():
+    v, f, d, dv, _ = _setup("perturbed_sphere", "gauss")
+    xs = _walk(v, f, 1e-3, 14, seed=8)
+    S1 = StressSolver(v, f, d, dv, refactor_contraction=0.01)
+    S2 = StressSolver(v, f, d, dv, refactor_contraction=0.01)
+    for i, x in enumerate(xs):
+        if i % 4 == 1:
+            a, b = S1.solve(x).energy, S2.solve(x).energy
+            assert a == b
+        else:
+            a, b = S1.energy_and_gradient(x), S2.energy_and_gradient(x)
+            assert a[0] == b[0] and np.array_equal(a[1], b[1])
+    assert S1.stats["factorizations"] > 1 and S1.stats == S2.stats
+
+
+def test_state_restore_is_bit_identical():
+    import io
+
+    v, f, d, dv, _ = _setup("rounded_icosahedron", "gauss")
+    xs = _walk(v, f, 1e-3, 12, seed=6)
+    S = StressSolver(v, f, d, dv, refactor_contraction=0.01)
+    out, state = [], None
+    for i, x in enumerate(xs):
+        if i == 5:
+            buf = io.BytesIO()                      # through np.savez, as a checkpoint would
+            np.savez(buf, **S.get_state())
+            buf.seek(0)
+            with np.load(buf) as z:
+                state = {k: z[k] for k in z.files}
+        out.append(S.energy_and_gradient(x, None if i % 2 else 0.2))
+    assert S.stats["factorizations"] > 1
+    R = StressSolver.from_state(f, d, dv, state, refactor_contraction=0.01)
+    for i, x in enumerate(xs[5:], start=5):
+        e, g, r = R.energy_and_gradient(x, None if i % 2 else 0.2)
+        assert e == out[i][0] and np.array_equal(g, out[i][1]) and np.array_equal(r.sigma, out[i][2].sigma), i
+    # a solver with another elimination order refuses the state
+    other = StressSolver(v[::-1].copy(), f, d, dv)
+    if not np.array_equal(other.perm, S.perm):
+        with pytest.raises(Exception):
+            other.set_state(state)
+
+
+def test_wrapper_cache_state_and_reset():
+    from relax.energy.stretching import (reset_stretching_cache, restore_stretching_cache,
+                                         stretching_cache_state, stretching_energy_and_gradient)
+
+    v, f, d, dv, _ = _setup("perturbed_sphere", "point")
+    xs = _walk(v, f, 1e-3, 8, seed=2)
+
+    def run(states=None, start=0, restore=None):
+        res = []
+        if restore is not None:
+            restore_stretching_cache(restore, f, d, dv)
+        else:
+            reset_stretching_cache()
+        for i, x in enumerate(xs[start:], start=start):
+            if states is not None:
+                states[i] = stretching_cache_state()
+            res.append(stretching_energy_and_gradient(x, f, d, dv))
+        return res
+
+    states = {}
+    full = run(states)
+    resumed = run(start=4, restore=states[4])
+    for a, b in zip(full[4:], resumed):
+        assert a[0] == b[0] and np.array_equal(a[1], b[1])
+    reset_stretching_cache()
+    assert stretching_cache_state() is None
+    restore_stretching_cache(None, f, d, dv)
+    assert stretching_cache_state() is None

@@ -9,8 +9,20 @@ For repeated evaluations on one connectivity (a relaxation) the symbolic
 set-up (edges, nested-dissection ordering, sparsity pattern) is done once: the
 wrappers keep the last :class:`~relax.stress.StressSolver` they built and reuse
 it while the faces, defect vertices and ``defects`` object are unchanged (or
-pass your own as ``solver``).  Each call still assembles and factorises the
-matrix once.
+pass your own as ``solver``).  That solver also keeps its last factorisation
+and uses it to precondition conjugate gradients at later, nearby positions
+(results agree with a fresh factorisation to ~1e-13 relative), refactorising
+when the positions have drifted (see :class:`~relax.stress.StressSolver`).
+
+Determinism.  Through the cache, a result depends on the call history since
+the cache was created (the elimination order comes from the positions of the
+first call, the kept factor from the last refactorisation) at the 1e-13
+level.  To make a resumed run bit-identical to an uninterrupted one:
+
+- :func:`reset_stretching_cache` at the start of a run (drops the solver; the
+  next call builds one from its positions and factorises);
+- save :func:`stretching_cache_state` with every checkpoint and, on resume,
+  call :func:`restore_stretching_cache` with it before the first evaluation.
 """
 from __future__ import annotations
 
@@ -20,10 +32,44 @@ import numpy as np
 
 from ..stress import StressError, StressSolver
 
-__all__ = ["stretching_energy", "stretching_energy_and_gradient", "time_stretching"]
+__all__ = ["stretching_energy", "stretching_energy_and_gradient", "time_stretching",
+           "reset_stretching_cache", "stretching_cache_state", "restore_stretching_cache"]
 
 
 _LAST = {"solver": None}   # one-entry cache: the last solver built by these wrappers
+
+#: Nested-dissection leaf size of the solvers the wrappers build: less fill (10k vertices: 410k
+#: entries in L instead of 476k at the default 64), so cheaper preconditioner sweeps and
+#: factorisations.  (solve_stress keeps 64: its one-shot values are unchanged to the last bit.)
+LEAF = 16
+
+
+def reset_stretching_cache():
+    """Drop the cached solver: the next call builds a new one (ordering from its positions) and factorises."""
+    _LAST["solver"] = None
+
+
+def stretching_cache_state():
+    """The cached solver's state (:meth:`StressSolver.get_state`, plain arrays), or None without one.
+
+    Save it with a checkpoint; :func:`restore_stretching_cache` brings the
+    cache back so that later calls are bit-identical to an uninterrupted run.
+    """
+    s = _LAST["solver"]
+    return None if s is None else s.get_state()
+
+
+def restore_stretching_cache(state, faces, defects, defect_vertices):
+    """Rebuild the cached solver from :func:`stretching_cache_state` (None: reset).
+
+    ``faces``, ``defects`` and ``defect_vertices`` are those of the calls that
+    follow (the cache is used only while they match, ``defects`` by identity).
+    The kept factorisation is recomputed from the saved anchor positions.
+    """
+    if state is None:
+        reset_stretching_cache()
+        return
+    _LAST["solver"] = StressSolver.from_state(faces, defects, defect_vertices, state)
 
 
 def _solver(vertices, faces, defects, defect_vertices, solver, cache=True):
@@ -34,7 +80,7 @@ def _solver(vertices, faces, defects, defect_vertices, solver, cache=True):
                 and np.shape(defect_vertices) == last.dv.shape
                 and np.array_equal(defect_vertices, last.dv)):
             return last
-        solver = StressSolver(vertices, faces, defects, defect_vertices)
+        solver = StressSolver(vertices, faces, defects, defect_vertices, leaf=LEAF)
         if cache:
             _LAST["solver"] = solver
         return solver
@@ -67,7 +113,8 @@ def stretching_energy(vertices, faces, defects, defect_vertices, phi=None, solve
     cache : bool
         When no ``solver`` is given, reuse the one built by the previous call
         if the faces, the defect vertices and the ``defects`` object are the
-        same (default True); the result does not depend on it.
+        same (default True); the result depends on it only at the ~1e-13
+        level (the reuse path; see the module's Determinism note).
 
     Returns
     -------
@@ -113,7 +160,9 @@ def time_stretching(vertices, faces, defects, defect_vertices, repeat=5, gradien
         ``n_vertices``; ``fresh_s``: everything from raw arrays (symbolic
         set-up, ordering, assembly, factorisation, solves); ``setup_s``: the
         symbolic set-up alone; ``reuse_s``: one evaluation with a prebuilt
-        solver (assembly, factorisation and solves included); ``energy``.
+        solver that factorises every call (assembly, factorisation and solves
+        included; the stale-factor path is timed by ``scripts/benchmark.py``);
+        ``energy``.
     """
     fn = stretching_energy_and_gradient if gradient else stretching_energy
     out = fn(vertices, faces, defects, defect_vertices, cache=False)   # warm-up / compile
@@ -127,7 +176,7 @@ def time_stretching(vertices, faces, defects, defect_vertices, repeat=5, gradien
             ts.append(time.perf_counter() - t0)
         return min(ts)
 
-    solver = StressSolver(vertices, faces, defects, defect_vertices)
+    solver = StressSolver(vertices, faces, defects, defect_vertices, reuse=False)
     return {
         "n_vertices": int(np.asarray(vertices).shape[0]),
         "gradient": bool(gradient),
