@@ -3,6 +3,7 @@ import functools
 import os
 import sys
 
+import numba
 import numpy as np
 import pytest
 import trimesh
@@ -446,3 +447,61 @@ def test_fused_workspace_reuse_and_zero_weights():
     np.testing.assert_allclose(g1, willmore_energy_and_gradient(v1, f)[1], atol=1e-12)
     with pytest.raises(ValueError, match="workspace"):
         geometric_energies_and_gradients(*icosphere(1), workspace=ws)
+
+
+# ----------------------------------------------------------------------------
+# fused kernel: numba threads (parallel kernel) against one thread (serial)
+# ----------------------------------------------------------------------------
+def _with_threads(nt, fun, *args, **kwargs):
+    """``fun(*args, **kwargs)`` with ``nt`` numba threads; copies of the returned arrays."""
+    old = numba.get_num_threads()
+    numba.set_num_threads(nt)
+    try:
+        return [np.array(a, copy=True) for a in fun(*args, **kwargs)]
+    finally:
+        numba.set_num_threads(old)
+
+
+THREADS = sorted({2, numba.config.NUMBA_NUM_THREADS}) if numba.config.NUMBA_NUM_THREADS > 1 else []
+THREAD_MESHES = dict(MESHES, big_noisy_sphere=lambda: noisy_sphere(k=4, rel_noise=0.05, seed=3),
+                     tiny=lambda: icosphere(0))
+
+
+@pytest.mark.skipif(not THREADS, reason="numba has a single thread here")
+@pytest.mark.parametrize("nt", THREADS)
+@pytest.mark.parametrize("mesh", list(THREAD_MESHES))
+@pytest.mark.parametrize("z_wall", [None, 2.0])
+def test_fused_threads_match_one_thread_and_are_deterministic(nt, mesh, z_wall):
+    v, f = THREAD_MESHES[mesh]()
+    w = np.random.default_rng(7).normal(size=4)
+    values1, g1, gV1 = _with_threads(1, geometric_energies_and_gradients, v, f, *w, z_wall=z_wall)
+    ws = FusedWorkspace(len(v), len(f))
+    runs = [_with_threads(nt, geometric_energies_and_gradients, v, f, *w, z_wall=z_wall,
+                          workspace=ws if k else None) for k in range(4)]
+    # deterministic for a fixed thread count, with or without a (reused) workspace
+    for run in runs[1:]:
+        for a, b in zip(runs[0], run):
+            np.testing.assert_array_equal(a, b)
+    values, g, gV = runs[0]
+    np.testing.assert_allclose(values, values1, rtol=1e-12)
+    np.testing.assert_allclose(g, g1, rtol=0, atol=1e-12 * np.abs(g1).max())
+    # each vertex sum is made by one task from the same terms in the same order:
+    # only the global sums (values, and through V the top vertex at a free wall) may differ
+    np.testing.assert_array_equal(gV, gV1)
+    if z_wall is not None:
+        np.testing.assert_array_equal(g, g1)
+
+
+@pytest.mark.skipif(not THREADS, reason="numba has a single thread here")
+def test_fused_threads_weights_and_errors_as_one_thread():
+    v, f = noisy_sphere(k=3)
+    for w in [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0), (0.0, 1.0, 0.0, 0.0), (1.0, 0.0, 0.5, 0.0)]:
+        one = _with_threads(1, geometric_energies_and_gradients, v, f, *w)
+        many = _with_threads(THREADS[-1], geometric_energies_and_gradients, v, f, *w)
+        np.testing.assert_allclose(many[0], one[0], rtol=1e-12)
+        np.testing.assert_allclose(many[1], one[1], rtol=0, atol=1e-12 * max(np.abs(one[1]).max(), 1e-300))
+    # an unused vertex has no mixed area: both paths raise (not NaN from the threads)
+    v_extra = np.vstack([v, [[0.0, 0.0, 0.1]]])
+    for nt in (1, THREADS[-1]):
+        with pytest.raises(ZeroDivisionError):
+            _with_threads(nt, geometric_energies_and_gradients, v_extra, f)

@@ -35,11 +35,26 @@ Memory layout (for speed; the kernels are compute- and scatter-bound):
 area); ``acc (n, 10)`` holds ``Y (3), N (3), M (3), A`` per vertex;
 ``adj (n, 8)`` holds ``dE/dY (3), dE/dA, dE/dN (3)`` and one pad per vertex
 (a 64-byte row).
+
+Threads: :func:`geometric_energies_and_gradients` runs on
+``numba.get_num_threads()`` threads (set it to 1, e.g. in the workers of a
+process pool, for the one-thread kernels).  With ``nt > 1`` the vertices are
+cut into ``nt`` slabs and each thread does the faces touching its slab and
+accumulates its own vertices only ("owner computes", :func:`_fused_parallel`):
+no atomics, no reduction of vertex buffers, and every per-vertex sum is made
+from the same terms in the same order as on one thread.  The gradient and
+``dV/dx`` are therefore bit for bit the one-thread ones, except that with a
+free wall (``z_wall=None``) the top vertex also carries ``w_buoyancy * V``,
+where ``V``, like the five values, is added up from per-thread partial sums
+(equal to rounding, ~1e-14 relative).  All results are deterministic for a
+given thread count.  On a loaded machine a parallel call waits for its
+slowest thread; one thread is the robust choice there.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = ["TERMS", "FusedWorkspace", "geometric_energies_and_gradients"]
 
@@ -49,8 +64,88 @@ TERMS = ("willmore", "spontaneous", "capillary", "buoyancy", "volume")
 
 
 # ----------------------------------------------------------------------------
-# kernels
+# kernels (one thread)
 # ----------------------------------------------------------------------------
+@njit(cache=True)
+def _forward_faces(v, f, owner, c, wall, z_wall, fc, acc):
+    """Forward pass (see :func:`_forward`); with ``c >= 0`` for one task.
+
+    ``acc`` is zeroed first.  With ``c >= 0`` (``f`` is then the task's
+    faces, from :func:`_task_faces`) only the faces whose first vertex has
+    ``owner == c`` count in the sums (``owner`` is unused when ``c < 0``).
+
+    Returns
+    -------
+    area, buoyancy * 24, volume * 18 : float
+        Partial sums (unscaled, for exact chunk reductions).
+    """
+    acc[:, :] = 0.0
+    area = 0.0
+    buoy = 0.0
+    vol = 0.0
+    for t in range(f.shape[0]):
+        # unsigned indices: no negative-index wraparound code in the loop
+        i0 = np.uint64(f[t, 0]); i1 = np.uint64(f[t, 1]); i2 = np.uint64(f[t, 2])
+        # the task owning the face's first vertex counts it in the sums
+        o0 = c < 0 or owner[i0] == c
+        # E_k = x_{k+1} - x_{k+2}: the edge opposite corner k
+        e0x = v[i1, 0] - v[i2, 0]; e0y = v[i1, 1] - v[i2, 1]; e0z = v[i1, 2] - v[i2, 2]
+        e1x = v[i2, 0] - v[i0, 0]; e1y = v[i2, 1] - v[i0, 1]; e1z = v[i2, 2] - v[i0, 2]
+        e2x = v[i0, 0] - v[i1, 0]; e2y = v[i0, 1] - v[i1, 1]; e2z = v[i0, 2] - v[i1, 2]
+        # c = (x1 - x0) x (x2 - x0) = E_1 x E_2
+        cx = e1y * e2z - e1z * e2y
+        cy = e1z * e2x - e1x * e2z
+        cz = e1x * e2y - e1y * e2x
+        C = np.sqrt(cx * cx + cy * cy + cz * cz)
+        if C == 0.0:
+            # explicit, for the prange bodies (compiled with numpy's error model)
+            raise ZeroDivisionError("division by zero")
+        q = 1.0 / C
+        # cot at corner k = (x_{k+1} - x_k) . (x_{k+2} - x_k) / C = -E_{k+2} . E_{k+1} / C
+        c0 = -(e1x * e2x + e1y * e2y + e1z * e2z) * q
+        c1 = -(e2x * e0x + e2y * e0y + e2z * e0z) * q
+        c2 = -(e0x * e1x + e0y * e1y + e0z * e1z) * q
+        fc[t, 0] = c0; fc[t, 1] = c1; fc[t, 2] = c2; fc[t, 3] = q
+        if o0:
+            area += 0.5 * C
+        if c0 < 0.0 or c1 < 0.0 or c2 < 0.0:
+            # obtuse face: area/2 at the obtuse corner, area/4 at the others (area = C/2)
+            a0 = (0.25 if c0 < 0.0 else 0.125) * C
+            a1 = (0.25 if c1 < 0.0 else 0.125) * C
+            a2 = (0.25 if c2 < 0.0 else 0.125) * C
+        else:
+            # Voronoi: |E_k|^2 cot_k / 8 to both ends of edge k
+            s0 = 0.125 * (e0x * e0x + e0y * e0y + e0z * e0z) * c0
+            s1 = 0.125 * (e1x * e1x + e1y * e1y + e1z * e1z) * c1
+            s2 = 0.125 * (e2x * e2x + e2y * e2y + e2z * e2z) * c2
+            a0 = s1 + s2; a1 = s2 + s0; a2 = s0 + s1
+        Sx = 0.0; Sy = 0.0; Sz = 0.0
+        if wall:
+            z0 = v[i0, 2]; z1 = v[i1, 2]; z2 = v[i2, 2]
+            f0 = z_wall - z0; f1 = z_wall - z1; f2 = z_wall - z2
+            if o0:
+                vol += (cx * (v[i0, 0] + v[i1, 0] + v[i2, 0]) + cy * (v[i0, 1] + v[i1, 1] + v[i2, 1])
+                        + cz * (z0 + z1 + z2))
+                buoy -= cz * (f0 * f0 + f1 * f1 + f2 * f2 + f0 * f1 + f1 * f2 + f2 * f0)
+            S = f0 + f1 + f2
+            Sx = S * cx; Sy = S * cy; Sz = S * cz
+        # Y_a += cot_k E_k, Y_b -= cot_k E_k for the edge (a, b) = (k+1, k+2)
+        # (a task's acc is its own: the rows of other tasks' vertices are junk)
+        acc[i0, 0] += c2 * e2x - c1 * e1x; acc[i0, 1] += c2 * e2y - c1 * e1y; acc[i0, 2] += c2 * e2z - c1 * e1z
+        acc[i0, 3] += cx; acc[i0, 4] += cy; acc[i0, 5] += cz
+        acc[i0, 6] += Sx; acc[i0, 7] += Sy; acc[i0, 8] += Sz
+        acc[i0, 9] += a0
+        acc[i1, 0] += c0 * e0x - c2 * e2x; acc[i1, 1] += c0 * e0y - c2 * e2y; acc[i1, 2] += c0 * e0z - c2 * e2z
+        acc[i1, 3] += cx; acc[i1, 4] += cy; acc[i1, 5] += cz
+        acc[i1, 6] += Sx; acc[i1, 7] += Sy; acc[i1, 8] += Sz
+        acc[i1, 9] += a1
+        acc[i2, 0] += c1 * e1x - c0 * e0x; acc[i2, 1] += c1 * e1y - c0 * e0y; acc[i2, 2] += c1 * e1z - c0 * e0z
+        acc[i2, 3] += cx; acc[i2, 4] += cy; acc[i2, 5] += cz
+        acc[i2, 6] += Sx; acc[i2, 7] += Sy; acc[i2, 8] += Sz
+        acc[i2, 9] += a2
+    return area, buoy, vol
+
+
 @njit(cache=True)
 def _forward(v, f, wall, z_wall, fc, acc):
     """Forward pass over faces.
@@ -71,89 +166,42 @@ def _forward(v, f, wall, z_wall, fc, acc):
     -------
     area, buoyancy, volume : float
     """
-    m = f.shape[0]
-    acc[:, :] = 0.0
-    area = 0.0
-    buoy = 0.0
-    vol = 0.0
-    for t in range(m):
-        # unsigned indices: no negative-index wraparound code in the loop
-        i0 = np.uint64(f[t, 0]); i1 = np.uint64(f[t, 1]); i2 = np.uint64(f[t, 2])
-        # E_k = x_{k+1} - x_{k+2}: the edge opposite corner k
-        e0x = v[i1, 0] - v[i2, 0]; e0y = v[i1, 1] - v[i2, 1]; e0z = v[i1, 2] - v[i2, 2]
-        e1x = v[i2, 0] - v[i0, 0]; e1y = v[i2, 1] - v[i0, 1]; e1z = v[i2, 2] - v[i0, 2]
-        e2x = v[i0, 0] - v[i1, 0]; e2y = v[i0, 1] - v[i1, 1]; e2z = v[i0, 2] - v[i1, 2]
-        # c = (x1 - x0) x (x2 - x0) = E_1 x E_2
-        cx = e1y * e2z - e1z * e2y
-        cy = e1z * e2x - e1x * e2z
-        cz = e1x * e2y - e1y * e2x
-        C = np.sqrt(cx * cx + cy * cy + cz * cz)
-        q = 1.0 / C
-        # cot at corner k = (x_{k+1} - x_k) . (x_{k+2} - x_k) / C = -E_{k+2} . E_{k+1} / C
-        c0 = -(e1x * e2x + e1y * e2y + e1z * e2z) * q
-        c1 = -(e2x * e0x + e2y * e0y + e2z * e0z) * q
-        c2 = -(e0x * e1x + e0y * e1y + e0z * e1z) * q
-        fc[t, 0] = c0; fc[t, 1] = c1; fc[t, 2] = c2; fc[t, 3] = q
-        area += 0.5 * C
-        if c0 < 0.0 or c1 < 0.0 or c2 < 0.0:
-            # obtuse face: area/2 at the obtuse corner, area/4 at the others (area = C/2)
-            a0 = (0.25 if c0 < 0.0 else 0.125) * C
-            a1 = (0.25 if c1 < 0.0 else 0.125) * C
-            a2 = (0.25 if c2 < 0.0 else 0.125) * C
-        else:
-            # Voronoi: |E_k|^2 cot_k / 8 to both ends of edge k
-            s0 = 0.125 * (e0x * e0x + e0y * e0y + e0z * e0z) * c0
-            s1 = 0.125 * (e1x * e1x + e1y * e1y + e1z * e1z) * c1
-            s2 = 0.125 * (e2x * e2x + e2y * e2y + e2z * e2z) * c2
-            a0 = s1 + s2; a1 = s2 + s0; a2 = s0 + s1
-        Sx = 0.0; Sy = 0.0; Sz = 0.0
-        if wall:
-            z0 = v[i0, 2]; z1 = v[i1, 2]; z2 = v[i2, 2]
-            vol += (cx * (v[i0, 0] + v[i1, 0] + v[i2, 0]) + cy * (v[i0, 1] + v[i1, 1] + v[i2, 1])
-                    + cz * (z0 + z1 + z2))
-            f0 = z_wall - z0; f1 = z_wall - z1; f2 = z_wall - z2
-            buoy -= cz * (f0 * f0 + f1 * f1 + f2 * f2 + f0 * f1 + f1 * f2 + f2 * f0)
-            S = f0 + f1 + f2
-            Sx = S * cx; Sy = S * cy; Sz = S * cz
-        # Y_a += cot_k E_k, Y_b -= cot_k E_k for the edge (a, b) = (k+1, k+2)
-        acc[i0, 0] += c2 * e2x - c1 * e1x; acc[i0, 1] += c2 * e2y - c1 * e1y; acc[i0, 2] += c2 * e2z - c1 * e1z
-        acc[i0, 3] += cx; acc[i0, 4] += cy; acc[i0, 5] += cz
-        acc[i0, 6] += Sx; acc[i0, 7] += Sy; acc[i0, 8] += Sz
-        acc[i0, 9] += a0
-        acc[i1, 0] += c0 * e0x - c2 * e2x; acc[i1, 1] += c0 * e0y - c2 * e2y; acc[i1, 2] += c0 * e0z - c2 * e2z
-        acc[i1, 3] += cx; acc[i1, 4] += cy; acc[i1, 5] += cz
-        acc[i1, 6] += Sx; acc[i1, 7] += Sy; acc[i1, 8] += Sz
-        acc[i1, 9] += a1
-        acc[i2, 0] += c1 * e1x - c0 * e0x; acc[i2, 1] += c1 * e1y - c0 * e0y; acc[i2, 2] += c1 * e1z - c0 * e0z
-        acc[i2, 3] += cx; acc[i2, 4] += cy; acc[i2, 5] += cz
-        acc[i2, 6] += Sx; acc[i2, 7] += Sy; acc[i2, 8] += Sz
-        acc[i2, 9] += a2
+    area, buoy, vol = _forward_faces(v, f, np.empty(0, dtype=np.int32), -1, wall, z_wall, fc, acc)
     return area, buoy / 24.0, vol / 18.0
 
 
 @njit(cache=True)
-def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
-    """Values of E_W and signed E_H, their weighted adjoints, buoyancy gradient.
+def _vertex_range(v, acc, owner, c, vlist, wW, wH, wG, z_wall, adj, g, gV, with_gv):
+    """:func:`_vertex_pass` on every vertex (``c < 0``) or those of ``owner == c``.
 
-    With ``u_i = N_i / |N_i|`` the signed E_H is ``sum_i Y_i . u_i``.  Fills
-    ``adj[:, :3] = wW Y/(4A) + wH u``, ``adj[:, 3] = -wW |Y|^2/(8 A^2)``,
-    ``adj[:, 4:7] = wH (Y - (Y . u) u) / |N|`` (the E_H terms are 0 where
-    ``N = 0``), and sets ``g = wG dE_G/dx`` at fixed wall (``g = 0`` when
-    ``wG == 0``).
+    With ``c >= 0`` the vertices done are listed in ``vlist[:count]`` (for
+    ``c < 0``, ``owner`` and ``vlist`` are unused).  If ``with_gv``, also
+    sets ``gV = N / 6``.  A zero mixed area raises ZeroDivisionError
+    explicitly, as the prange bodies are compiled with numpy's error model.
 
     Returns
     -------
     e_willmore, e_spontaneous : float
+        Partial sums.
+    count : int
     """
     eW = 0.0
     eH = 0.0
-    for i in range(acc.shape[0]):
-        r = acc[i]
-        y0 = r[0]; y1 = r[1]; y2 = r[2]
-        nx = r[3]; ny = r[4]; nz = r[5]
+    n = acc.shape[0]
+    if c >= 0:
+        n = 0
+        for i in range(acc.shape[0]):
+            vlist[n] = i
+            n += owner[i] == c
+    for r in range(n):
+        i = r if c < 0 else vlist[r]
+        y0 = acc[i, 0]; y1 = acc[i, 1]; y2 = acc[i, 2]
+        nx = acc[i, 3]; ny = acc[i, 4]; nz = acc[i, 5]
         yy = y0 * y0 + y1 * y1 + y2 * y2
         nn = nx * nx + ny * ny + nz * nz
-        qa = 1.0 / r[9]
+        if acc[i, 9] == 0.0:
+            raise ZeroDivisionError("division by zero")
+        qa = 1.0 / acc[i, 9]
         eW += 0.125 * yy * qa
         k = 0.25 * wW * qa
         # 1/|N|, and 0 where N = 0 (then u = 0 and the E_H terms vanish)
@@ -172,13 +220,36 @@ def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
         if wG != 0.0:
             h = wG / 24.0
             phi = h * (z_wall - v[i, 2])
-            g[i, 0] = phi * nx + h * r[6]
-            g[i, 1] = phi * ny + h * r[7]
-            g[i, 2] = phi * nz + h * r[8]
+            g[i, 0] = phi * nx + h * acc[i, 6]
+            g[i, 1] = phi * ny + h * acc[i, 7]
+            g[i, 2] = phi * nz + h * acc[i, 8]
         else:
             g[i, 0] = 0.0
             g[i, 1] = 0.0
             g[i, 2] = 0.0
+        if with_gv:
+            gV[i, 0] = nx / 6.0
+            gV[i, 1] = ny / 6.0
+            gV[i, 2] = nz / 6.0
+    return eW, eH, n
+
+
+@njit(cache=True)
+def _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g):
+    """Values of E_W and signed E_H, their weighted adjoints, buoyancy gradient.
+
+    With ``u_i = N_i / |N_i|`` the signed E_H is ``sum_i Y_i . u_i``.  Fills
+    ``adj[:, :3] = wW Y/(4A) + wH u``, ``adj[:, 3] = -wW |Y|^2/(8 A^2)``,
+    ``adj[:, 4:7] = wH (Y - (Y . u) u) / |N|`` (the E_H terms are 0 where
+    ``N = 0``), and sets ``g = wG dE_G/dx`` at fixed wall (``g = 0`` when
+    ``wG == 0``).
+
+    Returns
+    -------
+    e_willmore, e_spontaneous : float
+    """
+    eW, eH, _ = _vertex_range(v, acc, np.empty(0, dtype=np.int32), -1, np.empty(0, dtype=np.int64),
+                              wW, wH, wG, z_wall, adj, g, g, False)
     return eW, eH
 
 
@@ -313,19 +384,164 @@ def _curvature_values(v, f):
 def _fused(v, f, wW, wH, wC, wG, z_wall, top, fc, acc, adj, g, gV, values):
     """Everything, into the given buffers (shapes as in :class:`FusedWorkspace`)."""
     area, buoy, vol = _forward(v, f, True, z_wall, fc, acc)
-    eW, eH = _vertex_pass(v, acc, wW, wH, wG, z_wall, adj, g)
+    eW, eH, _ = _vertex_range(v, acc, np.empty(0, dtype=np.int32), -1, np.empty(0, dtype=np.int64),
+                              wW, wH, wG, z_wall, adj, g, gV, True)
     if top >= 0:
         g[top, 2] += wG * vol
     if wW != 0.0 or wH != 0.0 or wC != 0.0:
         _backward(v, f, fc, adj, wW != 0.0, wH != 0.0, wC, g)
-    for i in range(v.shape[0]):
-        gV[i, 0] = acc[i, 3] / 6.0
-        gV[i, 1] = acc[i, 4] / 6.0
-        gV[i, 2] = acc[i, 5] / 6.0
     values[0] = eW
     values[1] = eH
     values[2] = area
     values[3] = buoy
+    values[4] = vol
+
+
+# ----------------------------------------------------------------------------
+# the same on several threads
+# ----------------------------------------------------------------------------
+@njit(cache=True)
+def _task_faces(f, owner, c, fl):
+    """Copy the faces with a vertex of ``owner == c`` into ``fl``, in order; their count."""
+    k = 0
+    for t in range(f.shape[0]):
+        i0 = f[t, 0]; i1 = f[t, 1]; i2 = f[t, 2]
+        if owner[i0] == c or owner[i1] == c or owner[i2] == c:
+            fl[k, 0] = i0; fl[k, 1] = i1; fl[k, 2] = i2
+            k += 1
+    return k
+
+
+@njit(cache=True)
+def _partition(v, nt, owner):
+    """Split the vertices into ``nt`` slabs of about equal counts.
+
+    The slabs are cut across the longest side of the bounding box at
+    approximate quantiles (a 256-bin histogram; box and histogram from a
+    sample of the vertices), so that few faces straddle two slabs.  Sets
+    ``owner[i]`` in ``0 .. nt - 1``; a deterministic function of ``v``.
+    """
+    n = v.shape[0]
+    nb = 256
+    step = 1 + n // 4096
+    lo0 = hi0 = v[0, 0]
+    lo1 = hi1 = v[0, 1]
+    lo2 = hi2 = v[0, 2]
+    for i in range(0, n, step):
+        lo0 = min(lo0, v[i, 0]); hi0 = max(hi0, v[i, 0])
+        lo1 = min(lo1, v[i, 1]); hi1 = max(hi1, v[i, 1])
+        lo2 = min(lo2, v[i, 2]); hi2 = max(hi2, v[i, 2])
+    ax = 0
+    x0 = lo0
+    ext = hi0 - lo0
+    if hi1 - lo1 > ext:
+        ax = 1
+        x0 = lo1
+        ext = hi1 - lo1
+    if hi2 - lo2 > ext:
+        ax = 2
+        x0 = lo2
+        ext = hi2 - lo2
+    scale = nb / ext if ext > 0.0 else 0.0
+    count = np.zeros(nb, dtype=np.int64)
+    ns = 0
+    for i in range(0, n, step):
+        s = (v[i, ax] - x0) * scale
+        b = min(int(s), nb - 1) if s > 0.0 else 0  # NaN -> bin 0
+        count[b] += 1
+        ns += 1
+    # bin -> slab where the cumulative count at the bin's middle falls
+    slab = np.empty(nb, dtype=np.int64)
+    cum = 0
+    for b in range(nb):
+        slab[b] = min((2 * cum + count[b]) * nt // (2 * ns), nt - 1)
+        cum += count[b]
+    for i in range(n):
+        s = (v[i, ax] - x0) * scale
+        b = min(int(s), nb - 1) if s > 0.0 else 0
+        owner[i] = slab[b]
+
+
+@njit(cache=True, parallel=True)
+def _fused_parallel(v, f, wW, wH, wC, wG, z_wall, top, adj, g, gV, values,
+                    owner, accs, fcs, fls, vlists, gs, part):
+    """:func:`_fused` on ``nt = part.shape[0]`` threads ("owner computes").
+
+    The vertices are split into ``nt`` slabs (:func:`_partition`); task ``c``
+    does every face that has a vertex in slab ``c`` (the faces across two
+    slabs are done by both) and scatters only into its own vertices, so each
+    vertex sum is accumulated by one task, from the same face terms and in the
+    same face order as in :func:`_fused`: the per-vertex results (gradient,
+    ``dV/dx``) are bit for bit those of :func:`_fused`, and only the global
+    sums (the values) are added up from ``nt`` partial sums, in a fixed order.
+    Everything a task writes is its own (``accs[c]``, ``fcs[c]``, ``fls[c]``,
+    ``vlists[c]``, ``gs[c]``; rows of other tasks' vertices there are junk)
+    except the rows of its own vertices in ``adj``, ``g`` and ``gV``.  Two
+    parallel regions: the forward and vertex passes, then (once every task's
+    adjoints are known) the backward pass.
+
+    Parameters
+    ----------
+    owner : (n,) int32
+        Scratch for the slab of each vertex.
+    accs : (>= nt, n, 10) float64
+    fcs : (>= nt, m, 4) float64
+    fls : (>= nt, m, 3) int64
+        Each task's faces (copied rows of ``f``, in order: reading them in
+        place through an index list is markedly slower).
+    vlists : (>= nt, n) int64
+        Each task's vertices.
+    gs : (>= nt, n, 3) float64
+    part : (nt, 8) float64
+        Per-task partial sums and counts (scratch).
+    """
+    nt = part.shape[0]
+    _partition(v, nt, owner)
+    # part[c, 7] marks the tasks that ran to the end: an exception raised in a
+    # prange body (ZeroDivisionError at a zero face or mixed area, as in the
+    # serial kernel) only ends that task, so it is raised again here
+    part[:, 7] = 0.0
+    # 1. forward over the task's faces, then its vertices
+    for c in prange(nt):
+        acc = accs[c]
+        nf = _task_faces(f, owner, c, fls[c])
+        fl = fls[c, :nf]
+        a, b, w = _forward_faces(v, fl, owner, c, True, z_wall, fcs[c], acc)
+        eWc, eHc, nv = _vertex_range(v, acc, owner, c, vlists[c], wW, wH, wG, z_wall, adj, gs[c], gV, True)
+        part[c, 0] = a
+        part[c, 1] = b
+        part[c, 2] = w
+        part[c, 3] = eWc
+        part[c, 4] = eHc
+        part[c, 5] = nf
+        part[c, 6] = nv
+        part[c, 7] = 1.0
+    for c in range(nt):
+        if part[c, 7] != 1.0:
+            raise ZeroDivisionError("division by zero")
+    s = part[0].copy()
+    for c in range(1, nt):
+        for k in range(5):
+            s[k] += part[c, k]
+    vol = s[2] / 18.0
+    # 2. backward over the same faces (needs every task's adjoints), then g
+    with_back = wW != 0.0 or wH != 0.0 or wC != 0.0
+    for c in prange(nt):
+        gc = gs[c]
+        vl = vlists[c]
+        if top >= 0 and owner[top] == c:
+            gc[top, 2] += wG * vol
+        if with_back:
+            _backward(v, fls[c, :int(part[c, 5])], fcs[c], adj, wW != 0.0, wH != 0.0, wC, gc)
+        for r in range(int(part[c, 6])):
+            i = vl[r]
+            g[i, 0] = gc[i, 0]
+            g[i, 1] = gc[i, 1]
+            g[i, 2] = gc[i, 2]
+    values[0] = s[3]
+    values[1] = s[4]
+    values[2] = s[0]
+    values[3] = s[1] / 24.0
     values[4] = vol
 
 
@@ -342,8 +558,9 @@ class FusedWorkspace:
 
     Repeated calls on meshes of the same size should share one workspace:
     besides saving allocations, it avoids the page faults of fresh memory
-    (the buffers total about 280 bytes per vertex), which at 10^4 vertices
-    cost as much as the computation itself.
+    (the buffers total about 280 bytes per vertex, plus about 230 per vertex
+    and thread for the parallel kernel, made on the first call with more than
+    one thread), which at 10^4 vertices cost as much as the computation itself.
 
     Parameters
     ----------
@@ -367,6 +584,25 @@ class FusedWorkspace:
         self.gradient = np.empty((n, 3))
         self.volume_gradient = np.empty((n, 3))
         self.values = np.empty(5)
+        # per-task buffers of the parallel kernel (made on first use)
+        self._nt = 0
+
+    def _thread_buffers(self, nt):
+        """Scratch for :func:`_fused_parallel` with ``nt`` tasks."""
+        if self._nt < nt:
+            n, m = self.shape
+            self._owner = np.empty(n, dtype=np.int32)
+            self._accs = np.empty((nt, n, 10))
+            self._fcs = np.empty((nt, m, 4))
+            self._fls = np.empty((nt, m, 3), dtype=np.int64)
+            self._vlists = np.empty((nt, n), dtype=np.int64)
+            self._gs = np.empty((nt, n, 3))
+            self._nt = nt
+            self._parts = {}
+        part = self._parts.get(nt)
+        if part is None:
+            part = self._parts[nt] = np.empty((nt, 8))
+        return self._owner, self._accs, self._fcs, self._fls, self._vlists, self._gs, part
 
 
 def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontaneous=1.0,
@@ -392,6 +628,10 @@ def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontane
         Buffers to compute in (for repeated calls).  The returned arrays are
         then the workspace's own and are overwritten by its next use.
 
+    Runs on ``numba.get_num_threads()`` threads (see the module docstring:
+    the results agree with one thread's to rounding, and are deterministic
+    for a given thread count).
+
     Returns
     -------
     values : (5,) float64
@@ -414,6 +654,10 @@ def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontane
         ws = FusedWorkspace(len(v), len(f))
     elif ws.shape != (len(v), len(f)):
         raise ValueError(f"workspace is for {ws.shape} (vertices, faces), mesh has {(len(v), len(f))}")
-    _fused(v, f, float(w_willmore), float(w_spontaneous), float(w_capillary), float(w_buoyancy),
-           zw, top, ws.fc, ws.acc, ws.adj, ws.gradient, ws.volume_gradient, ws.values)
+    w = (float(w_willmore), float(w_spontaneous), float(w_capillary), float(w_buoyancy), zw, top)
+    nt = min(numba.get_num_threads(), len(v))
+    if nt > 1:
+        _fused_parallel(v, f, *w, ws.adj, ws.gradient, ws.volume_gradient, ws.values, *ws._thread_buffers(nt))
+    else:
+        _fused(v, f, *w, ws.fc, ws.acc, ws.adj, ws.gradient, ws.volume_gradient, ws.values)
     return ws.values, ws.gradient, ws.volume_gradient
