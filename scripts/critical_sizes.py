@@ -15,16 +15,14 @@ import sys
 
 import numpy as np
 
+from relax.cli import add_figure_options, add_table_options, figure_paths
 from relax import phase
 from relax.tables import TableUnavailableError, load_table
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--table", default="paper", help="'paper', 'computed' or a .json/.toml table file (default: paper)")
-    ap.add_argument("--convention", choices=("signed", "paper"), default="signed",
-                    help="E_H convention for --table computed (default: signed)")
-    ap.add_argument("--vertices", type=int, default=None, help="mesh resolution for --table computed")
+    add_table_options(ap)
     ap.add_argument("--gamma", type=float, action="append", default=None,
                     help="Γ; repeat for several (default: 0.33 and 0.056)")
     ap.add_argument("--pi", type=float, action="append", default=None,
@@ -32,28 +30,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--upsilon-max", type=float, default=None,
                     help="largest Υ on the axis (default: 1.25 × the largest all-icosahedral Υ, at least 10)")
     ap.add_argument("--n-upsilon", type=int, default=400, help="samples in Υ (default: 400)")
-    ap.add_argument("--png", metavar="FILE", help="write the figure as PNG")
-    ap.add_argument("--pdf", metavar="FILE", help="write the figure as PDF")
-    ap.add_argument("--svg", metavar="FILE", help="write the figure as SVG")
+    add_figure_options(ap)
     ap.add_argument("--json", action="store_true", help="print the curves as JSON")
     return ap
-
-
-def _figure_paths(args) -> list[str]:
-    out = []
-    for ext in ("png", "pdf", "svg"):
-        p = getattr(args, ext)
-        if p is not None:
-            if not p.lower().endswith("." + ext):
-                raise ValueError(f"--{ext} {p!r}: the file name must end in .{ext}")
-            out.append(p)
-    return out
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        figs = _figure_paths(args)
+        figs = figure_paths(args)
         table = load_table(args.table, vertices=args.vertices, convention=args.convention)
         gammas = args.gamma if args.gamma is not None else [0.33, 0.056]
         pis = args.pi if args.pi is not None else [0.0, 1e-8]

@@ -17,6 +17,7 @@ import sys
 
 import numpy as np
 
+from relax.cli import add_figure_options, add_table_options, figure_paths
 from relax import fit as dgfit
 from relax.phase import json_safe
 from relax.tables import TableUnavailableError, load_table
@@ -25,10 +26,7 @@ from relax.units import G_DEFAULT, T_DEFAULT
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--table", default="paper", help="'paper', 'computed' or a .json/.toml table file (default: paper)")
-    ap.add_argument("--convention", choices=("signed", "paper"), default="signed",
-                    help="E_H convention for --table computed (default: signed)")
-    ap.add_argument("--vertices", type=int, default=None, help="mesh resolution for --table computed")
+    add_table_options(ap)
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--predict", action="store_true", help="compute Δγ(R) from --Y and --H0-inv")
     mode.add_argument("--fit", metavar="CSV", help="fit Y and 1/H0 to measured (R, Δγ) in this CSV")
@@ -41,22 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--R-min", type=float, default=None, help="smallest R of the curve, µm (default: 1, or from data)")
     ap.add_argument("--R-max", type=float, default=None, help="largest R of the curve, µm (default: 30, or from data)")
     ap.add_argument("--n", type=int, default=200, help="points on the curve (default: 200)")
-    ap.add_argument("--png", metavar="FILE", help="write the figure as PNG")
-    ap.add_argument("--pdf", metavar="FILE", help="write the figure as PDF")
-    ap.add_argument("--svg", metavar="FILE", help="write the figure as SVG")
+    add_figure_options(ap)
     ap.add_argument("--json", action="store_true", help="print results as JSON")
     return ap
-
-
-def _figure_paths(args) -> list[str]:
-    out = []
-    for ext in ("png", "pdf", "svg"):
-        p = getattr(args, ext)
-        if p is not None:
-            if not p.lower().endswith("." + ext):
-                raise ValueError(f"--{ext} {p!r}: the file name must end in .{ext}")
-            out.append(p)
-    return out
 
 
 def _grid(lo, hi, n) -> np.ndarray:
@@ -71,7 +56,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     fixed = dict(kappa_kT=args.kappa_kT, drho_g_per_cm3=args.drho, temperature_K=args.temperature, g=args.g)
     try:
-        figs = _figure_paths(args)
+        figs = figure_paths(args)
         if args.predict:
             missing = [f for f, v in (("--Y", args.Y), ("--H0-inv", args.H0_inv)) if v is None]
             if missing:

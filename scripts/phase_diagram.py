@@ -13,16 +13,14 @@ import argparse
 import json
 import sys
 
+from relax.cli import add_figure_options, add_table_options, figure_paths
 from relax import phase
 from relax.tables import TableUnavailableError, load_table
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--table", default="paper", help="'paper', 'computed' or a .json/.toml table file (default: paper)")
-    ap.add_argument("--convention", choices=("signed", "paper"), default="signed",
-                    help="E_H convention for --table computed (default: signed)")
-    ap.add_argument("--vertices", type=int, default=None, help="mesh resolution for --table computed")
+    add_table_options(ap)
     ap.add_argument("--upsilon", type=float, default=4.0, help="Υ = Y/(κH0²) (default: 4)")
     ap.add_argument("--pi", type=float, action="append", default=None,
                     help="Π = gΔρ/(κH0⁴); repeat for several (default: 0 and 1e-8)")
@@ -32,28 +30,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gamma-max", type=float, default=1.3, help="highest Γ (default: 1.3)")
     ap.add_argument("--n-r", type=int, default=400, help="samples in r (default: 400)")
     ap.add_argument("--n-gamma", type=int, default=300, help="samples in Γ for the regions (default: 300)")
-    ap.add_argument("--png", metavar="FILE", help="write the figure as PNG")
-    ap.add_argument("--pdf", metavar="FILE", help="write the figure as PDF")
-    ap.add_argument("--svg", metavar="FILE", help="write the figure as SVG")
+    add_figure_options(ap)
     ap.add_argument("--json", action="store_true", help="print bounds, r_peak and sampled boundaries as JSON")
     return ap
-
-
-def _figure_paths(args) -> list[str]:
-    out = []
-    for ext in ("png", "pdf", "svg"):
-        p = getattr(args, ext)
-        if p is not None:
-            if not p.lower().endswith("." + ext):
-                raise ValueError(f"--{ext} {p!r}: the file name must end in .{ext}")
-            out.append(p)
-    return out
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        figs = _figure_paths(args)
+        figs = figure_paths(args)
         table = load_table(args.table, vertices=args.vertices, convention=args.convention)
         pis = args.pi if args.pi is not None else [0.0, 1e-8]
         pd = phase.phase_diagram(table, args.upsilon, pis, r_range=(args.r_min, args.r_max),
