@@ -55,9 +55,9 @@ def settings(quick):
     if quick:
         return JobSettings(table_vertices=2562, relax_vertices=642, relax_max_iter=600,
                            sweep_r="1,6,20", sweep_gamma="0.1,0.5,2", sweep_vertices=642, sweep_max_iter=300)
-    return JobSettings(table_vertices=40962, relax_vertices=2562, relax_max_iter=3000,
-                       sweep_r="1:40:5:log", sweep_gamma="0.05,0.2,0.5,1,2", sweep_vertices=642,
-                       sweep_max_iter=1500)
+    return JobSettings(table_vertices=40962, relax_vertices=10242, relax_max_iter=4000,
+                       sweep_r="1:40:5:log", sweep_gamma="0.05,0.2,0.5,1,2", sweep_vertices=2562,
+                       sweep_max_iter=2000)
 
 
 def _table_stage(out, s, log_):
