@@ -104,3 +104,14 @@ def test_script_reports_errors(tmp_path):
     r = subprocess.run([sys.executable, str(SCRIPT), "--r", "", "--gamma", "1", "--out", str(tmp_path / "x")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "empty grid" in r.stderr
+
+
+def test_config_file_drives_the_sweep(tmp_path):
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text('r = "2"\ngamma = "1.0"\nupsilon = 0.0\nvertices = 642\nmax_iter = 10\nworkers = 1\n'
+                   'templates = "sphere"\n' + f'out = "{tmp_path / "c"}"\n')
+    r = subprocess.run([sys.executable, str(SCRIPT), "--config", str(cfg), "--quiet"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = read_results(tmp_path / "c" / "results.csv")
+    assert len(rows) == 1 and rows[0]["template"] == "sphere" and float(rows[0]["r"]) == 2.0

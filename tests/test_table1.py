@@ -134,3 +134,23 @@ def test_script_errors(tmp_path, capsys):
         mod.main(["--core", "nan"])
     assert mod.main(["--mesh", str(tmp_path / "none.msh")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_table_row_invariant_under_translation_rotation_and_scaling(name):
+    """The five numbers are R-normalised: any rigid motion plus uniform scaling leaves them unchanged."""
+    from relax.table1 import table_row
+    from shapes.templates import make_template
+
+    t = make_template(name, n_vertices=642)
+    v, f = t.mesh.vertices, t.mesh.faces
+    rng = np.random.default_rng(21)
+    # rotation about z keeps the wall (E_G) meaningful; scaling and translation are arbitrary
+    a = rng.uniform(0, 2 * np.pi)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    w = 3.7 * v @ Rz.T + rng.standard_normal(3) * 5
+    r1 = table_row(v, f, t.defects, t.defect_vertices)
+    r2 = table_row(w, f, t.defects, t.defect_vertices)
+    for term in ("E_W", "E_H", "E_C", "E_S", "E_G", "Phi"):
+        assert r2[term] == pytest.approx(r1[term], rel=1e-9, abs=1e-13), term
+    assert r2["R_input"] == pytest.approx(3.7, rel=1e-12)
