@@ -71,8 +71,15 @@ Repeated evaluations (:class:`StressSolver`, as the relaxer calls it through
 vertices, far more than everything else.  The solver keeps the factorisation
 ``L D L^T`` of the matrix at some earlier *anchor* positions and solves the
 current (SPD) systems by conjugate gradients preconditioned with it, from the
-previous call's solutions: sigma0 and sigma1 together (one sweep of the
-triangular factors for both), then the adjoint.  Because the preconditioner
+previous call's solutions.  A gradient call solves sigma0, sigma1 and the
+adjoint together, in one four-column iteration (:func:`_pcg_joint`): the
+adjoint right-hand side ``A sigma`` (pinned rows, ``sigma`` zero-mean
+shifted) is ``G x0 + Phi G x1`` with ``x_c`` the pinned solutions and
+``G u = A (u - <u, 1>_A / sum A)``, so ``p = y0 + Phi y1`` with
+``L y_c = G x_c``; the y right-hand sides follow the x iterates, and the
+adjoint finishes one or two sweeps after sigma instead of a whole second
+iteration (~6.5 sweeps of the factor per call in a 10k relaxation, instead
+of ~10.6 for sigma then p).  Because the preconditioner
 is a nearby exact factor, ``z = (L D L^T)^-1 r`` is the error itself up to a
 relative ``e = |I - (L D L^T)^-1 M|`` (CG contracts ``|z|`` by ``~e / 2`` per
 step), so the stopping test is on the error, not the residual, and ``z`` is
@@ -190,17 +197,62 @@ def _sorted_diagonal_first(Lp, Li):
 
 @njit(cache=True)
 def _spmv(indptr, indices, data, X, Y):
-    """``Y <- M X`` for the symmetric matrix ``M`` in CSC form, (N, r) arrays."""
+    """``Y <- M X`` for the symmetric matrix ``M`` in CSC form, (N, r) arrays.
+
+    Column ``j`` of ``M`` is its row ``j``: each entry of ``Y`` is a gathered
+    dot product (no scattered stores); two and four columns are unrolled.
+    """
     N, r = X.shape
-    for i in range(N):
-        for c in range(r):
-            Y[i, c] = 0.0
-    for j in range(N):
+    if r == 2:
+        for j in range(N):
+            s0 = 0.0
+            s1 = 0.0
+            for k in range(indptr[j], indptr[j + 1]):
+                i = indices[k]
+                m = data[k]
+                s0 += m * X[i, 0]
+                s1 += m * X[i, 1]
+            Y[j, 0] = s0
+            Y[j, 1] = s1
+    elif r == 4:
+        for j in range(N):
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for k in range(indptr[j], indptr[j + 1]):
+                i = indices[k]
+                m = data[k]
+                s0 += m * X[i, 0]
+                s1 += m * X[i, 1]
+                s2 += m * X[i, 2]
+                s3 += m * X[i, 3]
+            Y[j, 0] = s0
+            Y[j, 1] = s1
+            Y[j, 2] = s2
+            Y[j, 3] = s3
+    else:
+        for j in range(N):
+            for c in range(r):
+                s = 0.0
+                for k in range(indptr[j], indptr[j + 1]):
+                    s += data[k] * X[indices[k], c]
+                Y[j, c] = s
+
+
+@njit(cache=True)
+def _spmv_y(indptr, indices, data, X, Y):
+    """Columns 2, 3 of :func:`_spmv` on (N, 4) arrays (the adjoint pieces alone)."""
+    for j in range(X.shape[0]):
+        s2 = 0.0
+        s3 = 0.0
         for k in range(indptr[j], indptr[j + 1]):
             i = indices[k]
-            a = data[k]
-            for c in range(r):
-                Y[i, c] += a * X[j, c]
+            m = data[k]
+            s2 += m * X[i, 2]
+            s3 += m * X[i, 3]
+        Y[j, 2] = s2
+        Y[j, 3] = s3
 
 
 @njit(cache=True)
@@ -294,6 +346,336 @@ def _pcg(indptr, indices, data, Lp, Li, Lx, Dinv, B, X, tol, max_apply):
                 for i in range(N):
                     P[i, c] = Z[i, c] + beta * P[i, c]
     return napply, ratio, done.all()
+
+
+@njit(cache=True)
+def _ldl_apply4(Lp, Li, Lx, Dinv, B):
+    """In place ``B <- (L D L^T)^-1 B`` for (N, 4) ``B`` (one sweep of the factor for all four)."""
+    N = B.shape[0]
+    for j in range(N):
+        b0 = B[j, 0]
+        b1 = B[j, 1]
+        b2 = B[j, 2]
+        b3 = B[j, 3]
+        for k in range(Lp[j] + 1, Lp[j + 1]):
+            i = Li[k]
+            l = Lx[k]
+            B[i, 0] -= l * b0
+            B[i, 1] -= l * b1
+            B[i, 2] -= l * b2
+            B[i, 3] -= l * b3
+    for j in range(N - 1, -1, -1):
+        d = Dinv[j]
+        s0 = B[j, 0] * d
+        s1 = B[j, 1] * d
+        s2 = B[j, 2] * d
+        s3 = B[j, 3] * d
+        for k in range(Lp[j] + 1, Lp[j + 1]):
+            i = Li[k]
+            l = Lx[k]
+            s0 -= l * B[i, 0]
+            s1 -= l * B[i, 1]
+            s2 -= l * B[i, 2]
+            s3 -= l * B[i, 3]
+        B[j, 0] = s0
+        B[j, 1] = s1
+        B[j, 2] = s2
+        B[j, 3] = s3
+
+
+@njit(cache=True)
+def _ldl_apply_y(Lp, Li, Lx, Dinv, B):
+    """In place ``B[:, 2:4] <- (L D L^T)^-1 B[:, 2:4]`` for (N, 4) ``B`` (the adjoint pieces alone)."""
+    N = B.shape[0]
+    for j in range(N):
+        b2 = B[j, 2]
+        b3 = B[j, 3]
+        for k in range(Lp[j] + 1, Lp[j + 1]):
+            i = Li[k]
+            l = Lx[k]
+            B[i, 2] -= l * b2
+            B[i, 3] -= l * b3
+    for j in range(N - 1, -1, -1):
+        d = Dinv[j]
+        s2 = B[j, 2] * d
+        s3 = B[j, 3] * d
+        for k in range(Lp[j] + 1, Lp[j + 1]):
+            i = Li[k]
+            l = Lx[k]
+            s2 -= l * B[i, 2]
+            s3 -= l * B[i, 3]
+        B[j, 2] = s2
+        B[j, 3] = s3
+
+
+@njit(cache=True)
+def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X, tol, tol_y, max_apply):
+    """The stress pieces and their adjoint pieces in one preconditioned CG iteration.
+
+    Columns 0, 1 of ``X`` (N, 4) solve ``M x_c = B[:, c]`` (the pinned sigma0,
+    sigma1 before their zero-mean shift); columns 2, 3 solve
+    ``M y_c = G x_c`` with ``G u = a * (u - (a . u) / atot)`` (``a`` the pinned
+    rows' areas, ``atot`` the total area, pinned vertex included): ``G x_c`` is
+    ``A sigma_c`` on the pinned rows (``sigma_c`` the zero-mean shifted
+    piece, zero at the pinned vertex before the shift), so the adjoint
+    right-hand side ``A sigma`` of ``sigma = sigma0 + phi sigma1`` is
+    ``G x_0 + phi G x_1`` and the adjoint is ``p = y_0 + phi y_1``.  Each
+    ``G x_c`` sums to zero, as the pinned system needs.  ``X`` holds the
+    initial guesses on entry and the solutions on exit.
+
+    The x columns run the CG of :func:`_pcg`.  The y right-hand sides follow
+    the current x: every change ``dx`` of ``x_c`` adds ``G dx`` to the y
+    residual (which stays exact), the y step is the exact line search
+    ``p.r / p.Mp`` (with the right-hand side after the x step), and the y
+    directions restart from ``z`` while their right-hand sides move.  Once
+    ``x_c`` has converged and received its final correction, ``y_c`` goes on
+    as plain CG.  When both have, the adjoint itself is tested at each sweep
+    whose ``z`` saw the final right-hand sides, like an x column:
+    ``|z_p| min(1, 10 rho) <= tol_y |p|`` with ``z_p = z_y0 + phi z_y1``,
+    ``phi`` the flux of the outer code (``phi_fixed``, or the optimal one
+    from the converged x when ``phi_fixed`` is nan) and ``rho`` the larger of
+    the contractions measured on the x columns (same matrix and
+    preconditioner) and on the y columns' plain-CG steps.  So the adjoint
+    ends at best one sweep after sigma; sweeps after sigma's last work on the
+    two y columns only.  Loops over the rows are fused across the columns.
+
+    Returns (sweeps of the factor, worst contraction of the x columns,
+    converged).
+    """
+    N = B.shape[0]
+    R = np.empty((N, 4))
+    Z = np.empty((N, 4))
+    P = np.zeros((N, 4))
+    Q = np.empty((N, 4))
+    _spmv(indptr, indices, data, X, Q)
+    m0 = 0.0
+    m1 = 0.0
+    for i in range(N):
+        m0 += a[i] * X[i, 0]
+        m1 += a[i] * X[i, 1]
+    m0 /= atot
+    m1 /= atot
+    for i in range(N):
+        R[i, 0] = B[i, 0] - Q[i, 0]
+        R[i, 1] = B[i, 1] - Q[i, 1]
+        R[i, 2] = a[i] * (X[i, 0] - m0) - Q[i, 2]
+        R[i, 3] = a[i] * (X[i, 1] - m1) - Q[i, 3]
+        Z[i, 0] = R[i, 0]
+        Z[i, 1] = R[i, 1]
+        Z[i, 2] = R[i, 2]
+        Z[i, 3] = R[i, 3]
+    _ldl_apply4(Lp, Li, Lx, Dinv, Z)
+    napply = 1
+    done = np.zeros(4, dtype=np.bool_)
+    fixed = np.zeros(2, dtype=np.bool_)     # y_c's right-hand side is final
+    fresh = np.zeros(2, dtype=np.bool_)     # ... and the next z of y_c is computed from it
+    rz = np.zeros(4)
+    zprev = np.zeros(4)
+    beta = np.zeros(4)
+    corr = np.zeros(4)                      # 1: add z to the column now (its final correction)
+    alpha = np.zeros(4)
+    ratio = 0.0        # worst contraction measured on the x columns (0: none yet; reported, for
+                       # the refactorisation policy: the y steps after a restart contract less)
+    phi = 0.0
+    have_phi = False
+    first = True
+    while True:
+        # -- statistics of the new z (one pass for all columns) ---------------------------------
+        zz0 = zz1 = zz2 = zz3 = 0.0
+        xx0 = xx1 = 0.0
+        s0 = s1 = s2 = s3 = 0.0
+        az0 = az1 = 0.0
+        for i in range(N):
+            z0 = Z[i, 0]
+            z1 = Z[i, 1]
+            z2 = Z[i, 2]
+            z3 = Z[i, 3]
+            zz0 += z0 * z0
+            zz1 += z1 * z1
+            zz2 += z2 * z2
+            zz3 += z3 * z3
+            xx0 += X[i, 0] * X[i, 0]
+            xx1 += X[i, 1] * X[i, 1]
+            s0 += R[i, 0] * z0
+            s1 += R[i, 1] * z1
+            s2 += R[i, 2] * z2
+            s3 += R[i, 3] * z3
+            az0 += a[i] * z0
+            az1 += a[i] * z1
+        zzs = (zz0, zz1, zz2, zz3)
+        xxs = (xx0, xx1)
+        ss = (s0, s1, s2, s3)
+        for c in range(4):
+            corr[c] = 0.0
+        # -- x columns: the test and the CG direction of _pcg -------------------------------
+        for c in range(2):
+            if done[c]:
+                continue
+            zn = np.sqrt(zzs[c])
+            if first:
+                conv = zzs[c] <= tol * tol * xxs[c] and xxs[c] > 0.0 or zzs[c] == 0.0
+            else:
+                rho = zn / zprev[c] if zprev[c] > 0.0 else 1.0
+                ratio = max(ratio, rho)
+                est = zn * min(1.0, 10.0 * rho)
+                conv = est * est <= tol * tol * xxs[c]
+            zprev[c] = zn
+            if conv:
+                done[c] = True
+                fixed[c] = True
+                corr[c] = 1.0
+            elif first:
+                rz[c] = ss[c]
+                beta[c] = 0.0
+            else:
+                beta[c] = ss[c] / rz[c]
+                rz[c] = ss[c]
+        # -- the adjoint test, once both z saw the final right-hand sides ----------------------
+        if fresh[0] and fresh[1] and not done[2]:
+            rho_y = 0.0
+            for c in range(2, 4):
+                if rz[c] != 0.0 and zprev[c] > 0.0:
+                    rho_y = max(rho_y, np.sqrt(zzs[c]) / zprev[c])
+            rho = max(ratio, rho_y)
+            if rho == 0.0:
+                rho = 1.0
+            zp = 0.0
+            yp = 0.0
+            for i in range(N):
+                zp += (Z[i, 2] + phi * Z[i, 3]) ** 2
+                yp += (X[i, 2] + phi * X[i, 3]) ** 2
+            est = np.sqrt(zp) * min(1.0, 10.0 * rho)
+            if est * est <= tol_y * tol_y * yp or zp == 0.0:
+                done[2] = True
+                done[3] = True
+                corr[2] = 1.0
+                corr[3] = 1.0
+        # -- y directions -------------------------------------------------------------------
+        for c in range(2, 4):
+            if done[c]:
+                continue
+            zprev[c] = np.sqrt(zzs[c])
+            if fresh[c - 2] and rz[c] != 0.0:
+                beta[c] = ss[c] / rz[c]
+                rz[c] = ss[c]
+            else:
+                # restart: the right-hand side moved since the last direction (rz = 0 marks a
+                # direction from a z that did not see the final right-hand side)
+                beta[c] = 0.0
+                rz[c] = ss[c] if fresh[c - 2] else 0.0
+            if fixed[c - 2]:
+                fresh[c - 2] = True
+        # -- final corrections (a finished x_c also moves y_c's right-hand side) and directions
+        mz0 = az0 / atot
+        mz1 = az1 / atot
+        c0, c1, c2, c3 = corr[0], corr[1], corr[2], corr[3]
+        b0, b1, b2, b3 = beta[0], beta[1], beta[2], beta[3]
+        for i in range(N):
+            z0 = Z[i, 0]
+            z1 = Z[i, 1]
+            z2 = Z[i, 2]
+            z3 = Z[i, 3]
+            if c0 != 0.0:
+                X[i, 0] += z0
+                R[i, 2] += a[i] * (z0 - mz0)
+            if c1 != 0.0:
+                X[i, 1] += z1
+                R[i, 3] += a[i] * (z1 - mz1)
+            if c2 != 0.0:
+                X[i, 2] += z2
+                X[i, 3] += z3
+            P[i, 0] = z0 + b0 * P[i, 0]
+            P[i, 1] = z1 + b1 * P[i, 1]
+            P[i, 2] = z2 + b2 * P[i, 2]
+            P[i, 3] = z3 + b3 * P[i, 3]
+        first = False
+        if done[0] and done[1] and not have_phi:
+            have_phi = True
+            if np.isfinite(phi_fixed):
+                phi = phi_fixed
+            else:
+                # the optimal flux of the outer code, -<s0, s1> / <s1, s1> with s_c the shifted x_c
+                m0 = 0.0
+                m1 = 0.0
+                s01 = 0.0
+                s11 = 0.0
+                for i in range(N):
+                    m0 += a[i] * X[i, 0]
+                    m1 += a[i] * X[i, 1]
+                    s01 += a[i] * X[i, 0] * X[i, 1]
+                    s11 += a[i] * X[i, 1] * X[i, 1]
+                m0 /= atot
+                m1 /= atot
+                s01 -= atot * m0 * m1
+                s11 -= atot * m1 * m1
+                phi = -s01 / s11 if s11 > 1e-300 else 0.0
+        if done[2] or napply >= max_apply:
+            break
+        # -- one step along the directions ----------------------------------------------------
+        xact = not (done[0] and done[1])
+        if xact:
+            _spmv(indptr, indices, data, P, Q)
+        else:
+            _spmv_y(indptr, indices, data, P, Q)
+        pq0 = pq1 = pq2 = pq3 = 0.0
+        pr2 = pr3 = 0.0
+        ap0 = ap1 = ap2 = ap3 = 0.0
+        g20 = g31 = 0.0
+        for i in range(N):
+            p0 = P[i, 0]
+            p1 = P[i, 1]
+            p2 = P[i, 2]
+            p3 = P[i, 3]
+            pq0 += p0 * Q[i, 0]
+            pq1 += p1 * Q[i, 1]
+            pq2 += p2 * Q[i, 2]
+            pq3 += p3 * Q[i, 3]
+            pr2 += p2 * R[i, 2]
+            pr3 += p3 * R[i, 3]
+            ai = a[i]
+            ap0 += ai * p0
+            ap1 += ai * p1
+            ap2 += ai * p2
+            ap3 += ai * p3
+            g20 += ai * p2 * p0
+            g31 += ai * p3 * p1
+        alpha[0] = rz[0] / pq0 if not done[0] and pq0 > 0.0 else 0.0
+        alpha[1] = rz[1] / pq1 if not done[1] and pq1 > 0.0 else 0.0
+        # y: exact line search against the right-hand side after this x step,
+        # p_y . (r_y + alpha_x G p_x); a zero direction (a zero start whose x is still zero) stays
+        pr2 += alpha[0] * (g20 - ap0 * ap2 / atot)
+        pr3 += alpha[1] * (g31 - ap1 * ap3 / atot)
+        alpha[2] = pr2 / pq2 if pq2 > 0.0 else 0.0
+        alpha[3] = pr3 / pq3 if pq3 > 0.0 else 0.0
+        a0, a1, a2, a3 = alpha[0], alpha[1], alpha[2], alpha[3]
+        mp0 = a0 * ap0 / atot
+        mp1 = a1 * ap1 / atot
+        for i in range(N):
+            ai = a[i]
+            d0 = a0 * P[i, 0]
+            d1 = a1 * P[i, 1]
+            X[i, 0] += d0
+            X[i, 1] += d1
+            X[i, 2] += a2 * P[i, 2]
+            X[i, 3] += a3 * P[i, 3]
+            r0 = R[i, 0] - a0 * Q[i, 0]
+            r1 = R[i, 1] - a1 * Q[i, 1]
+            r2 = R[i, 2] - a2 * Q[i, 2] + ai * d0 - ai * mp0
+            r3 = R[i, 3] - a3 * Q[i, 3] + ai * d1 - ai * mp1
+            R[i, 0] = r0
+            R[i, 1] = r1
+            R[i, 2] = r2
+            R[i, 3] = r3
+            Z[i, 0] = r0
+            Z[i, 1] = r1
+            Z[i, 2] = r2
+            Z[i, 3] = r3
+        if xact:
+            _ldl_apply4(Lp, Li, Lx, Dinv, Z)
+        else:
+            _ldl_apply_y(Lp, Li, Lx, Dinv, Z)
+        napply += 1
+    return napply, ratio, bool(done[0] and done[1] and done[2])
 
 
 @njit(cache=True)
@@ -775,8 +1157,14 @@ class StressSolver:
       until the preconditioned residual, which is the error up to a relative
       ``|I - (L D L^T)^-1 M|``, predicts an error below ``tol`` (``tol_adjoint``
       for the adjoint) times the solution once it is added.  The previous
-      call's solutions are the initial guesses; sigma0 and sigma1 are solved
-      together (one preconditioner sweep for both).
+      call's solutions are the initial guesses.  :meth:`solve` solves sigma0
+      and sigma1 together (one sweep of the factor for both);
+      :meth:`energy_and_gradient` solves them and the two pieces of the
+      adjoint in one four-column iteration (see the module docstring), the
+      adjoint ``y0 + Phi y1`` being tested as a whole.  On the direct path
+      the adjoint is one more triangular solve, bit-identical to
+      ``reuse=False``, and (with ``reuse``) one more gives the pieces for the
+      next call's initial guess.
 
     Refactorisation policy (a deterministic function of the call sequence
     since construction or :meth:`reset`):
@@ -785,7 +1173,9 @@ class StressSolver:
       ``refactor_contraction`` per step (the contraction measures how far the
       matrix has drifted from the anchor: ~1e-3 after steps of 1e-4 edge,
       ~1e-2 after 1e-3), or that needed more than ``refactor_apply``
-      preconditioner applications for any system, marks the factor stale;
+      sweeps of the preconditioner (for the joint iteration of a gradient
+      call, sigma's count plus the one or two the adjoint lags behind),
+      marks the factor stale;
       the *next* call factorises (and is direct);
     - a system that does not converge within ``max_apply`` applications is
       re-solved directly at once (refactorising at the current positions).
@@ -818,16 +1208,22 @@ class StressSolver:
         Relative accuracy of sigma0, sigma1 on the reuse path (default 1e-13;
         the energy then agrees with the direct solve to ~1e-14).
     tol_adjoint : float
-        The same for the adjoint ``p`` (default 1e-13: the gradient agrees
-        with the direct solve to ~1e-12; 1e-12 saves ~0.3 preconditioner
-        applications per call and gives ~3e-12, still below the ~5e-11 by
-        which direct solves with two different elimination orders differ).
+        The same for the adjoint ``p = y0 + Phi y1`` (default 1e-12: the
+        gradient agrees with the direct solve of the same elimination order
+        to ~6e-13 on 10k random walks, 1e-13 gives ~3e-13 for ~0.25 more
+        sweeps per call; both are far below the ~5e-11 by which direct solves
+        with two different elimination orders differ.  It does not touch the
+        energy, which depends on ``tol`` only).
     refactor_contraction : float
-        Mark the factor stale when the worst CG contraction of a call exceeds
-        this (default 0.05).
+        Mark the factor stale when the worst CG contraction of a call (of the
+        sigma columns) exceeds this (default 0.03: on the 160 evaluations of a
+        150-iteration relaxation at 10k vertices, 0.05 / 0.03 / 0.02 / 0.01
+        give 3 / 6 / 7 / 12 factorisations and 7.0 / 6.45 / 6.44 / 6.11
+        sweeps per reuse call; 0.03 is the cheapest in total, a
+        factorisation costing ~20 sweeps).
     refactor_apply : int
         Mark the factor stale when a system needed more preconditioner
-        applications than this (default 8).
+        sweeps than this (default 10).
     max_apply : int
         Give up conjugate gradients after this many applications and solve
         directly (default 25).
@@ -837,7 +1233,7 @@ class StressSolver:
     """
 
     def __init__(self, vertices, faces, defects, defect_vertices, leaf=64, reuse=True, tol=1e-13,
-                 tol_adjoint=1e-13, refactor_contraction=0.05, refactor_apply=8, max_apply=25, perm=None):
+                 tol_adjoint=1e-12, refactor_contraction=0.03, refactor_apply=10, max_apply=25, perm=None):
         v, f = _arrays(vertices, faces)
         self.n = n = len(v)
         self.faces = f = f.copy()          # own copies: callers may reuse their arrays
@@ -910,8 +1306,8 @@ class StressSolver:
         self._ldl = None         # (Lp, Li, Lx, Dinv) of the same factor
         self._anchor = None      # positions it was computed at
         self._stale = False      # factorise at the next call
-        self._warm = None        # (N, 3): last sigma0, sigma1 (pinned) and adjoint p
-        self._have_p = False     # whether column 2 of _warm holds an adjoint
+        self._warm = None        # (N, 4): last sigma0, sigma1 (pinned) and their adjoint pieces
+        self._have_p = False     # whether columns 2, 3 of _warm hold adjoint pieces
 
     def get_state(self):
         """The history the results depend on, as plain arrays (for ``np.savez``).
@@ -920,14 +1316,14 @@ class StressSolver:
         -------
         dict
             ``perm`` (n,) int64 elimination order; ``anchor`` (n, 3) positions
-            of the kept factor (shape (0, 3) when none); ``warm`` (n - 1, 3)
-            initial guesses (shape (0, 3) when none); ``flags`` (2,) int64:
-            stale, adjoint guess valid.
+            of the kept factor (shape (0, 3) when none); ``warm`` (n - 1, 4)
+            initial guesses: sigma0, sigma1 (pinned, before the zero-mean
+            shift) and their adjoint pieces (shape (0, 4) when none);
+            ``flags`` (2,) int64: stale, adjoint guesses valid.
         """
-        none = np.zeros((0, 3))
         return {"perm": self.perm.copy(),
-                "anchor": none if self._anchor is None else self._anchor.copy(),
-                "warm": none if self._warm is None else self._warm.copy(),
+                "anchor": np.zeros((0, 3)) if self._anchor is None else self._anchor.copy(),
+                "warm": np.zeros((0, 4)) if self._warm is None else self._warm.copy(),
                 "flags": np.array([int(self._stale), int(self._have_p)], dtype=np.int64)}
 
     def set_state(self, state):
@@ -935,6 +1331,9 @@ class StressSolver:
 
         The kept factor is recomputed from the saved anchor positions, which
         reproduces it bit for bit; later calls then give bit-identical results.
+        (A ``warm`` of shape (n - 1, 3), from the solver before the joint
+        adjoint iteration, is accepted: its sigma guesses are kept, the
+        adjoint guess is dropped.)
         """
         perm = np.asarray(state["perm"])
         if not np.array_equal(perm, self.perm):
@@ -947,12 +1346,16 @@ class StressSolver:
             v = self._check_vertices(anchor)
             cot, _, _ = self._geometry(v)
             self._set_factor(self._assemble(cot), v)
+        have_p = bool(flags[1])
         if len(warm):
-            if warm.shape != (self.N, 3):
-                raise StressError(f"warm start must have shape ({self.N}, 3), got {warm.shape}")
+            if warm.shape == (self.N, 3):
+                warm = np.column_stack([warm[:, :2], np.zeros((self.N, 2))])
+                have_p = False
+            if warm.shape != (self.N, 4):
+                raise StressError(f"warm start must have shape ({self.N}, 4), got {warm.shape}")
             self._warm = np.array(warm)
         self._stale = bool(flags[0])
-        self._have_p = bool(flags[1])
+        self._have_p = have_p and self._warm is not None
 
     @classmethod
     def from_state(cls, faces, defects, defect_vertices, state, **kwargs):
@@ -1003,36 +1406,53 @@ class StressSolver:
         x[self.keep] = lu.solve(np.ascontiguousarray(rhs[self.keep]))
         return x
 
-    def _lsolve(self, ctx, rhs, cols, tol):
-        """Pinned solve of ``L x = rhs``, (n, r) -> (n, r), on the call's path.
+    def _pcg_call(self, ctx, kernel, *args):
+        """Run one stale-factor CG kernel on the call's matrix; on failure refactorise here."""
+        Lp, Li, Lx, Dinv = self._ldl
+        napply, ratio, ok = kernel(self.indptr, self.indices, ctx["data"], Lp, Li, Lx, Dinv, *args)
+        self.stats["applications"] += napply
+        ctx["applications"].append(int(napply))
+        ctx["contraction"] = max(ctx["contraction"], float(ratio))
+        if not ok:
+            # too far from the anchor: refactorise here and solve directly
+            self.stats["fallbacks"] += 1
+            self._set_factor(ctx["data"], ctx["v"])
+            ctx["direct"] = True
+            ctx["fallback"] = True
+        return ok
 
-        ``ctx`` carries the call's assembled matrix, positions and path;
-        ``cols`` are the columns of the warm-start store these systems use.
+    def _stress_pieces(self, ctx, b, A, joint):
+        """Pinned sigma0, sigma1 (N, 2) and, with ``joint``, the adjoint pieces (N, 2) or None.
+
+        ``joint`` (reuse path of a gradient call): the four systems in one CG
+        iteration (:func:`_pcg_joint`); otherwise sigma0, sigma1 alone
+        (:func:`_pcg`, or the kept factor on the direct path).
         """
-        b = np.ascontiguousarray(rhs[self.keep])
+        Y = None
         if not ctx["direct"]:
-            X = np.array(self._warm[:, cols])
-            Lp, Li, Lx, Dinv = self._ldl
-            napply, ratio, ok = _pcg(self.indptr, self.indices, ctx["data"], Lp, Li, Lx, Dinv, b, X,
-                                     tol, self.max_apply)
-            self.stats["applications"] += napply
-            ctx["applications"].append(int(napply))
-            ctx["contraction"] = max(ctx["contraction"], float(ratio))
-            if not ok:
-                # too far from the anchor: refactorise here and solve directly
-                self.stats["fallbacks"] += 1
-                self._set_factor(ctx["data"], ctx["v"])
-                ctx["direct"] = True
-                ctx["fallback"] = True
+            if joint:
+                X = np.empty((self.N, 4))
+                X[:, :2] = self._warm[:, :2]
+                X[:, 2:] = self._warm[:, 2:] if self._have_p else 0.0
+                a = np.ascontiguousarray(A[self.keep])
+                phi_fixed = np.nan if ctx["phi"] is None else ctx["phi"]
+                if self._pcg_call(ctx, _pcg_joint, b, a, float(A.sum()), phi_fixed, X, self.tol,
+                                  self.tol_adjoint, self.max_apply):
+                    Y = X[:, 2:]
+                X = np.ascontiguousarray(X[:, :2])
+            else:
+                X = np.array(self._warm[:, :2])
+                self._pcg_call(ctx, _pcg, b, X, self.tol, self.max_apply)
         if ctx["direct"]:
             X = self._lu.solve(b)
         if self.reuse:
             if self._warm is None:
-                self._warm = np.zeros((self.N, 3))
-            self._warm[:, cols] = X
-        x = np.zeros(rhs.shape)
-        x[self.keep] = X
-        return x
+                self._warm = np.zeros((self.N, 4))
+            self._warm[:, :2] = X
+            if Y is not None:
+                self._warm[:, 2:] = Y
+                self._have_p = True
+        return X, Y
 
     def _check_vertices(self, vertices):
         v = np.ascontiguousarray(vertices, dtype=np.float64)
@@ -1042,7 +1462,7 @@ class StressSolver:
             raise StressError("non-finite vertex coordinates")
         return v
 
-    def _run(self, vertices, phi):
+    def _run(self, vertices, phi, gradient=False):
         v = self._check_vertices(vertices)
         f = self.faces
         cot, A, K = self._geometry(v)
@@ -1063,8 +1483,12 @@ class StressSolver:
         if direct:
             self._set_factor(data, v)
         ctx = {"data": data, "v": v, "direct": direct, "factorized": direct, "fallback": False,
-               "applications": [], "contraction": 0.0}
-        S = self._lsolve(ctx, np.column_stack([K - eta0, -eta1]), [0, 1], self.tol)
+               "applications": [], "contraction": 0.0, "phi": phi}
+        b = np.ascontiguousarray(np.column_stack([K - eta0, -eta1])[self.keep])
+        X, Y = self._stress_pieces(ctx, b, A, gradient and not direct)
+        ctx["adjoint_pieces"] = Y
+        S = np.zeros((self.n, 2))
+        S[self.keep] = X
         Atot = A.sum()
         S -= (A @ S) / Atot
         s0v = np.ascontiguousarray(S[:, 0])
@@ -1128,14 +1552,24 @@ class StressSolver:
         gradient : (n, 3) float64
         result : StressResult
         """
-        res, ctx, v, (Z, start, idx, wt) = self._run(vertices, phi)
+        res, ctx, v, (Z, start, idx, wt) = self._run(vertices, phi, gradient=True)
         f = self.faces
         A = res.areas
         sigma = res.sigma
-        if not ctx["direct"] and not self._have_p:
-            self._warm[:, 2] = 0.0
-        p = self._lsolve(ctx, (A * sigma)[:, None], [2], self.tol_adjoint)[:, 0]
-        self._have_p = self.reuse
+        Y = ctx["adjoint_pieces"]
+        p = np.zeros(self.n)
+        if Y is not None:
+            # adjoint of sigma = sigma0 + phi sigma1 from the pieces of the joint iteration
+            p[self.keep] = Y[:, 0] + res.phi * Y[:, 1]
+        else:
+            # direct path: the adjoint itself (bit-identical to reuse=False) ...
+            p[self.keep] = self._lu.solve(np.ascontiguousarray((A * sigma)[self.keep][:, None]))[:, 0]
+            if self.reuse:
+                # ... and, as initial guesses for the next joint iteration, its two pieces
+                y1 = self._lu.solve(np.ascontiguousarray((A * res.sigma1)[self.keep]))
+                self._warm[:, 3] = y1
+                self._warm[:, 2] = p[self.keep] - res.phi * y1
+                self._have_p = True
         self._finish(ctx)
         p -= p.mean()
         wA = 0.5 * sigma * sigma

@@ -18,8 +18,16 @@ one, and the ratio against a baseline measured in the same run:
   modules called one after the other.  Target: <= 1 ms.
 - ``stretching10k``: E_S + gradient at 10,242 vertices as the relaxer calls it: random walks of
   small normal displacements (1e-4 and 1e-3 of the edge length per call) after a cache reset,
-  stale-factor PCG with refactorisations timed as they occur.  Baseline: the same calls
+  stale-factor PCG (sigma and the adjoint in one four-column iteration) with refactorisations
+  timed as they occur.  Baseline: the same calls
   factorising every time.  Target: <= 20 ms (median per call).
+- ``relax10k``: the same target inside a real relaxation: ``relax_droplet`` on the 10,242-vertex
+  icosahedron template at r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0 for 150 iterations; median and
+  mean wall time of ``DropletObjective.__call__`` (every term, stretching included, factorisations
+  included where they occur), factorisations and sweeps of the factor per call; the run is
+  deterministic, so it is repeated (min(3, --repeat // 2) times) and each evaluation's best time
+  kept.  Baseline: the same relaxation with the stress solver's reuse path off.  Target: <= 20 ms
+  (median per evaluation).
 - ``relax2562``: the icosahedron-to-sphere relaxation (r = 0.5, Gamma = 3,
   Upsilon = Pi = 0) at 2,562 vertices to convergence.  Baseline: Surface
   Evolver on the same mesh, when installed.
@@ -203,9 +211,11 @@ def case_stretching10k(repeat):
     row.update(ours=main["ours"], baseline=main["baseline"], ratio=main["ratio"],
                what=(f"E_S + gradient, {len(v)} vertices, {calls}-call random walks (1e-4 and 1e-3 edge "
                      f"per call) after a reset, stale-factor PCG, refactorisations timed as they occur; "
-                     f"row: 1e-3 walk ({main['factorizations']} factorisations), "
+                     f"row: 1e-3 walk ({main['factorizations']} factorisations, "
+                     f"{main['preconditioner_applications_per_call']:.2f} sweeps of the factor per call), "
                      f"1e-4: median {row['sequences']['0.0001']['ours']['median_s'] * 1e3:.2f} ms "
-                     f"({row['sequences']['0.0001']['factorizations']} factorisations)"),
+                     f"({row['sequences']['0.0001']['factorizations']} factorisations, "
+                     f"{row['sequences']['0.0001']['preconditioner_applications_per_call']:.2f} sweeps)"),
                baseline_what="the same calls factorising every time (reuse=False)")
     return row
 
@@ -247,6 +257,85 @@ def case_relax2562(repeat):
     return row
 
 
+def case_relax10k(repeat):
+    """The objective evaluations of a real relaxation at 10,242 vertices (issue 4's target)."""
+    from relax import stress as _stress
+    from relax.energy.total import Parameters
+    from relax.minimize import DropletObjective, RelaxOptions, relax_droplet
+    from shapes.templates import make_template
+
+    t = make_template("icosahedron", n_vertices=10242)
+    v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+    d, dv = t.defects, np.array(t.defect_vertices)
+    params = Parameters(10, 0.33, 4, 0)
+
+    def run(max_iter, reuse=True):
+        """One relaxation; per evaluation: wall time of DropletObjective.__call__ and the stress
+        solver's record of the call (class-level wrappers, removed afterwards)."""
+        rec = []
+        call0, init0 = DropletObjective.__call__, _stress.StressSolver.__init__
+
+        def call(self, u):
+            t0 = time.perf_counter()
+            out = call0(self, u)
+            dt = time.perf_counter() - t0
+            s = self.stress_solver
+            rec.append((dt, dict(s.last) if s is not None else {}))
+            return out
+
+        def init(self, *a, **k):
+            init0(self, *a, **dict(k, reuse=False))
+
+        DropletObjective.__call__ = call
+        if not reuse:
+            _stress.StressSolver.__init__ = init
+        try:
+            t0 = time.perf_counter()
+            res = relax_droplet(v, f, d, dv, params, RelaxOptions(max_iter=max_iter))
+            total = time.perf_counter() - t0
+        finally:
+            DropletObjective.__call__ = call0
+            _stress.StressSolver.__init__ = init0
+        fact = sum(bool(r[1].get("factorized")) for r in rec)
+        sweeps = [sum(r[1]["applications"]) for r in rec if r[1] and not r[1]["factorized"]]
+        info = {"evaluations": len(rec), "factorizations": fact,
+                "factorizations_per_100_evaluations": 100.0 * fact / len(rec),
+                "sweeps_per_reuse_evaluation": statistics.fmean(sweeps) if sweeps else 0.0,
+                "relaxation_s": total, "status": res.status, "iterations": res.nit, "E": res.fun}
+        return [r[0] for r in rec], info
+
+    def timed(reuse):
+        """Repeated identical relaxations (deterministic: same evaluations, checked); per evaluation
+        the best of the runs, so that a load spike on the machine does not enter a single sample."""
+        runs = [run(150, reuse) for _ in range(reps)]
+        info = runs[0][1]
+        same = all(len(t) == len(runs[0][0]) and i["E"] == info["E"] for t, i in runs)
+        if not same:
+            raise RuntimeError("repeated relaxations differ: the run is not deterministic")
+        best = [min(ts) for ts in zip(*(t for t, _ in runs))]
+        stats = {"median_s": statistics.median(best), "mean_s": statistics.fmean(best), "min_s": min(best),
+                 "max_s": max(best), "runs": len(best), "repeats": reps,
+                 "first_run": {"median_s": statistics.median(runs[0][0]), "mean_s": statistics.fmean(runs[0][0])}}
+        info["relaxation_s"] = min(i["relaxation_s"] for _, i in runs)
+        return stats, info
+
+    reps = max(1, min(3, repeat // 2))
+    run(3)                       # compile every kernel of the relaxer outside the timings
+    run(3, reuse=False)
+    t_ours, i_ours = timed(True)
+    t_base, i_base = timed(False)
+    return {"case": "relax10k",
+            "what": (f"DropletObjective evaluations of relax_droplet (icosahedron, {len(v)} vertices, "
+                     f"r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0, 150 iterations: {i_ours['evaluations']} "
+                     f"evaluations, {i_ours['factorizations']} factorisations, "
+                     f"{i_ours['sweeps_per_reuse_evaluation']:.2f} sweeps of the factor per reuse call); "
+                     f"median per evaluation (best of {reps} identical runs each), mean "
+                     f"{t_ours['mean_s'] * 1e3:.2f} ms (baseline mean {t_base['mean_s'] * 1e3:.2f} ms)"),
+            "ours": t_ours, "baseline": t_base, "ratio": t_base["median_s"] / t_ours["median_s"],
+            "baseline_what": "the same relaxation with the stress solver's reuse path off (factorises every call)",
+            "target_s": 20e-3, "check": {"ours": i_ours, "baseline": i_base}}
+
+
 _IMPORT_SNIPPET = (
     "import time; t=time.perf_counter(); import numpy as np; "
     "from shapes.templates import sphere; from relax.table1 import table_row; "
@@ -273,7 +362,7 @@ def case_import(repeat):
 
 
 CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k,
-         "relax2562": case_relax2562, "import": case_import}
+         "relax10k": case_relax10k, "relax2562": case_relax2562, "import": case_import}
 
 
 def format_table(rows):

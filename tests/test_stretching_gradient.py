@@ -312,3 +312,103 @@ def test_wrapper_cache_state_and_reset():
     assert stretching_cache_state() is None
     restore_stretching_cache(None, f, d, dv)
     assert stretching_cache_state() is None
+
+
+# ----------------------------------------------------------------------------
+# joint iteration: sigma0, sigma1 and the adjoint pieces in one PCG (issue 4)
+# ----------------------------------------------------------------------------
+def _pieces_direct(S, x, phi):
+    """sigma pieces, adjoint pieces and adjoint of ``S`` at ``x`` by sparse direct solves (pinned)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+
+    from relax.stress import GAUSS_CUTOFF, _charge_kernel, _radius
+
+    cot, A, K = S._geometry(x)
+    R, _ = _radius(x, S.faces)
+    eta0, eta1 = _charge_kernel(x, A, S.dv, S.core * R, S.s0, S.s1, GAUSS_CUTOFF)[:2]
+    M = sp.csc_matrix((S._assemble(cot), S.indices, S.indptr), shape=(S.N, S.N))
+    lu = spl.splu(M)
+    b = np.column_stack([K - eta0, -eta1])[S.keep]
+    Xd = lu.solve(b)
+    full = np.zeros((S.n, 2))
+    full[S.keep] = Xd
+    sig = full - (A @ full) / A.sum()                  # the zero-mean shifted sigma0, sigma1
+    Yd = lu.solve(np.ascontiguousarray((A[:, None] * sig)[S.keep]))
+    if phi is None:
+        phi = -(A @ (sig[:, 0] * sig[:, 1])) / (A @ (sig[:, 1] * sig[:, 1]))
+    sigma = sig[:, 0] + phi * sig[:, 1]
+    p = lu.solve(np.ascontiguousarray((A * sigma)[S.keep]))
+    return b, A, Xd, Yd, p, phi
+
+
+@pytest.mark.parametrize("cores", ["point", "gauss"])
+@pytest.mark.parametrize("phi", [None, 0.3])
+def test_joint_iteration_agrees_with_direct_solves(cores, phi):
+    """The four-column kernel against direct solves: the pieces, and p = y0 + phi y1 is the adjoint
+    of the shifted sigma (mean shift and pinning included)."""
+    from relax.stress import _pcg_joint
+
+    v, f, d, dv, S = _setup("rounded_icosahedron", cores)
+    S.energy_and_gradient(v)                        # factor (and initial guesses) at v
+    x = _walk(v, f, 2e-3, 1, seed=11)[0]
+    b, A, Xd, Yd, pd, phid = _pieces_direct(S, x, phi)
+    # the adjoint is linear in the pieces: A sigma = G x0 + phi G x1 on the pinned rows
+    assert np.linalg.norm(Yd[:, 0] + phid * Yd[:, 1] - pd) <= 1e-12 * np.linalg.norm(pd)
+    Lp, Li, Lx, Dinv = S._ldl
+    data = S._assemble(S._geometry(x)[0])
+    for guess in ("warm", "zero adjoint", "zero"):
+        X = np.array(S._warm)
+        if guess != "warm":
+            X[:, 2:] = 0.0
+        if guess == "zero":
+            X[:, :2] = 0.0
+        n, rho, ok = _pcg_joint(S.indptr, S.indices, data, Lp, Li, Lx, Dinv, np.ascontiguousarray(b),
+                                np.ascontiguousarray(A[S.keep]), float(A.sum()),
+                                np.nan if phi is None else float(phi), X, 1e-13, 1e-13, 40)
+        assert ok and 1 < n < 40 and 0 < rho < 0.1, (guess, n, rho)
+        for c in range(2):
+            assert np.linalg.norm(X[:, c] - Xd[:, c]) <= 1e-11 * np.linalg.norm(Xd[:, c]), (guess, c)
+        p = X[:, 2] + phid * X[:, 3]
+        assert np.linalg.norm(p - pd) <= 1e-11 * np.linalg.norm(pd), guess
+
+
+def test_gradient_call_on_reuse_path_is_one_joint_iteration():
+    v, f, d, dv, _ = _setup("perturbed_sphere", "gauss")
+    S = StressSolver(v, f, d, dv)
+    D = StressSolver(v, f, d, dv, reuse=False)
+    xs = _walk(v, f, 1e-3, 6, seed=12)
+    S.energy_and_gradient(xs[0])
+    assert S.last["factorized"]
+    # energy-only calls solve sigma alone and leave the adjoint guesses in place
+    S.solve(xs[1])
+    assert not S.last["factorized"] and len(S.last["applications"]) == 1
+    for x in xs[2:]:
+        e, g, _ = S.energy_and_gradient(x)
+        ed, gd, _ = D.energy_and_gradient(x)
+        assert not S.last["factorized"] and len(S.last["applications"]) == 1, S.last
+        assert abs(e - ed) <= 1e-12 * abs(ed)
+        assert np.linalg.norm(g - gd) <= 1e-11 * np.linalg.norm(gd)
+    # fewer sweeps than the two separate iterations would need (~2 k): sigma's k plus ~1-2
+    assert max(S.last["applications"]) <= 9, S.last
+
+
+def test_state_without_adjoint_pieces_is_accepted():
+    """A state saved before the joint iteration (warm (n - 1, 3): sigma0, sigma1, p) still restores."""
+    v, f, d, dv, _ = _setup("perturbed_sphere", "point")
+    xs = _walk(v, f, 1e-3, 4, seed=13)
+    S = StressSolver(v, f, d, dv)
+    for x in xs[:2]:
+        S.energy_and_gradient(x)
+    st = S.get_state()
+    assert st["warm"].shape == (len(v) - 1, 4)
+    old = dict(st, warm=np.column_stack([st["warm"][:, :2], st["warm"][:, 2] + 0.1 * st["warm"][:, 3]]))
+    R = StressSolver.from_state(f, d, dv, old)
+    D = StressSolver(v, f, d, dv, reuse=False)
+    for x in xs[2:]:
+        e, g, _ = R.energy_and_gradient(x)
+        ed, gd, _ = D.energy_and_gradient(x)
+        assert not R.last["factorized"]
+        assert abs(e - ed) <= 1e-12 * abs(ed) and np.linalg.norm(g - gd) <= 1e-11 * np.linalg.norm(gd)
+    with pytest.raises(Exception):
+        StressSolver.from_state(f, d, dv, dict(st, warm=np.zeros((len(v) - 1, 2))))
