@@ -61,6 +61,8 @@ import time
 
 import numpy as np
 
+from .mesh import signed_volume
+
 __all__ = ["UNIT_VOLUME", "evolver_executable", "evolver_available", "evolver_energy_parameters",
            "write_fe", "command_script", "run_evolver", "evaluate_evolver_energy", "EvolverError"]
 
@@ -163,11 +165,6 @@ def _edges_and_loops(faces):
     return edges, loops
 
 
-def _signed_volume(v, f):
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
 def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
     """Write a Surface Evolver datafile of the droplet energy E.
 
@@ -210,7 +207,7 @@ def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
     if not (math.isfinite(volume) and volume > 0):
         raise ValueError(f"volume must be positive, got {volume}")
     edges, loops = _edges_and_loops(f)
-    vol0 = _signed_volume(v, f)
+    vol0 = signed_volume(v, f)
     if not vol0 > 0:
         raise ValueError(f"enclosed volume {vol0} is not positive: faces must be oriented outward")
     out = [

@@ -98,7 +98,7 @@ import scipy.sparse.linalg as spl
 from numba import njit
 
 from .defects import Defects
-from .geometry import _cotangents, _face_cross, _mixed_areas
+from .geometry import _cotangents, _face_cross, _mixed_areas, enclosed_volume
 
 __all__ = [
     "StressResult",
@@ -909,17 +909,6 @@ def _gaussian_adjoint(v, A, dv, core, R, s, Z, p, start, idx, wt, wA, g):
     return cR
 
 
-@njit(cache=True)
-def _signed_volume(v, f):
-    vol = 0.0
-    for t in range(f.shape[0]):
-        a = v[f[t, 0]]; b = v[f[t, 1]]; c = v[f[t, 2]]
-        vol += (a[0] * (b[1] * c[2] - b[2] * c[1])
-                - a[1] * (b[0] * c[2] - b[2] * c[0])
-                + a[2] * (b[0] * c[1] - b[1] * c[0]))
-    return vol / 6.0
-
-
 # ----------------------------------------------------------------------------
 # ordering
 # ----------------------------------------------------------------------------
@@ -1099,7 +1088,7 @@ def _arrays(vertices, faces):
 
 
 def _radius(v, f):
-    vol = _signed_volume(v, f)
+    vol = enclosed_volume(v, f)
     if not vol > 0:
         raise StressError(f"enclosed volume is {vol:.3g}; faces must be oriented outward")
     return float(np.cbrt(3.0 * vol / (4.0 * np.pi))), vol

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..geometry import enclosed_volume
 from .fused import _arrays
 
 __all__ = ["volume", "volume_and_gradient"]
@@ -51,9 +52,9 @@ def volume(vertices, faces):
     Returns
     -------
     float
+        The same number as :func:`relax.geometry.enclosed_volume`, which computes it.
     """
-    v, f = _arrays(vertices, faces)
-    return float(_volume_value_grad(v, f, False)[0])
+    return enclosed_volume(vertices, faces)
 
 
 def volume_and_gradient(vertices, faces):
