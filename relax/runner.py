@@ -365,6 +365,12 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
 
         pvd_entries = [(float(t), n) for t, n in
                        re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', pvd_path.read_text())]
+    if not resume:
+        name = "snapshots/step_000000.vtu"
+        write_vtu(out / name, prep.vertices, prep.faces, {"H": geo.mean_curvature(prep.vertices, prep.faces)},
+                  overwrite=True)
+        pvd_entries.append((0, name))
+        write_pvd(pvd_path, pvd_entries)
     stop = {"flag": False}
 
     def on_signal(signum, frame):
