@@ -132,3 +132,56 @@ def steiner_quantities(vertices, faces, coplanar_tol=1e-9):
         if th > coplanar_tol:
             M += 0.5 * np.linalg.norm(v[i] - v[j]) * th
     return {"area": float(area.sum()), "M": float(M), "volume": float(vol)}
+
+
+def geodesic_sphere(frequency):
+    """Unit geodesic sphere: each face of :func:`icosahedron` cut into ``frequency**2`` triangles.
+
+    Vertices are the barycentric grid points of every face projected onto the unit sphere, shared
+    along edges and corners: ``10 frequency**2 + 2`` vertices, ``20 frequency**2`` faces.  The 12
+    icosahedron vertices are mesh vertices; when ``frequency`` is divisible by 3 so are the 20 face
+    centroids (the screening sinks of SPEC section 2), so both defect sets sit exactly on vertices.
+
+    Parameters
+    ----------
+    frequency : int
+        Subdivisions per icosahedron edge (>= 1).
+
+    Returns
+    -------
+    vertices : (10 frequency^2 + 2, 3) float64
+    faces : (20 frequency^2, 3) int64
+        Outward, counter-clockwise.
+    """
+    nu = int(frequency)
+    if nu < 1 or nu != frequency:
+        raise ValueError(f"frequency must be a positive integer, got {frequency!r}")
+    iv, ifc, _ = icosahedron()
+    iv = iv / np.linalg.norm(iv, axis=1)[:, None]
+    pts = []
+    tris = []
+    for a, b, c in ifc:
+        A, B, C = iv[a], iv[b], iv[c]
+        index = {}
+        for i in range(nu + 1):
+            for j in range(nu + 1 - i):
+                k = nu - i - j
+                index[i, j] = len(pts)
+                pts.append((k * A + i * B + j * C) / nu)
+        for i in range(nu):
+            for j in range(nu - i):
+                tris.append((index[i, j], index[i + 1, j], index[i, j + 1]))
+                if i + j < nu - 1:
+                    tris.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
+    P = np.array(pts)
+    # merge the copies of shared points (edges and corners of the icosahedron's faces)
+    key = np.round(P * (8 * nu), 0).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    V = P[first]
+    F = inverse.reshape(-1)[np.array(tris, dtype=np.int64)]
+    V = V / np.linalg.norm(V, axis=1)[:, None]
+    # outward orientation (the icosahedron's faces are outward, the grid keeps their order)
+    cr = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    if np.einsum("ij,ij->", cr, V[F[:, 0]]) < 0:
+        F = F[:, ::-1]
+    return np.ascontiguousarray(V), np.ascontiguousarray(F, dtype=np.int64)

@@ -398,3 +398,38 @@ def test_validation_errors():
         solve_stress(v, f[1:], d, dv)
     with pytest.raises(StressError, match="shape"):
         StressSolver(v, f, d, dv).solve(v[:-1])
+
+
+# ----------------------------------------------------------------------------
+# BNT on geodesic spheres whose vertices include every defect direction exactly
+# ----------------------------------------------------------------------------
+def _geodesic_bnt(nu):
+    from relax.mesh import Mesh
+    from shapes.defects import icosahedral_defects
+    from shapes.polyhedra import geodesic_sphere
+
+    m = Mesh(*geodesic_sphere(nu))
+    d0 = icosahedral_defects(core=0.0)
+    dv = snap_to_vertices(d0.positions, m.vertices, center=np.zeros(3))
+    p = d0.positions / np.linalg.norm(d0.positions, axis=1)[:, None]
+    assert np.abs(np.einsum("ij,ij->i", m.vertices[dv], p) - 1).max() < 1e-12   # exactly on the directions
+    unscreened = 2 * solve_stress(m.vertices, m.faces, d0, dv, phi=0.0).energy
+    opt = solve_stress(m.vertices, m.faces, d0, dv)
+    cores = 2 * solve_stress(m.vertices, m.faces, icosahedral_defects(core=0.04), dv, phi=0.0).energy
+    return {"c": abs(unscreened / BNT_C - 1), "min": abs(2 * opt.energy / BNT_MIN - 1),
+            "phi": abs(opt.phi / BNT_PHI - 1), "gauss_c": abs(cores / BNT_GAUSS_C - 1)}, len(m.vertices)
+
+
+def test_bnt_geodesic_sphere_with_exact_defect_positions():
+    """Frequency 63 (39,692 vertices, sinks exactly on vertices): every BNT value within 3 %.
+
+    Measured: unscreened 0.50 %, minimum over Phi 1.8 %, Phi* 0.12 %, Gaussian cores 0.21 %.
+    Coarser frequencies (21, 33) converge to it monotonically.
+    """
+    errs = [_geodesic_bnt(nu) for nu in (21, 33, 63)]
+    final, n = errs[-1]
+    assert n == 10 * 63**2 + 2
+    assert max(final.values()) < 0.03, final
+    for key in final:
+        seq = [e[key] for e, _ in errs]
+        assert seq[0] > seq[1] > seq[2], (key, seq)

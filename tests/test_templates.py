@@ -291,3 +291,17 @@ def test_template_meta_records_parameters():
     assert np.isclose(m["rounding"] / m["rounding_before_scaling"], m["side"] / m["side_before_scaling"])
     ti = build("icosahedron", 642)
     assert 0 < ti.meta["rounding_before_scaling"] < ti.meta["rounding"]
+
+
+def test_geodesic_sphere_counts_and_validity():
+    from relax.mesh import Mesh
+    from shapes.polyhedra import geodesic_sphere
+
+    for nu in (1, 2, 3, 6):
+        v, f = geodesic_sphere(nu)
+        assert len(v) == 10 * nu**2 + 2 and len(f) == 20 * nu**2
+        m = Mesh(v, f)                      # closed, manifold, consistently oriented, one component
+        assert not m.flipped
+        assert np.allclose(np.linalg.norm(v, axis=1), 1.0)
+    with pytest.raises(ValueError, match="positive integer"):
+        geodesic_sphere(0)
