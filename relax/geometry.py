@@ -87,21 +87,41 @@ def _cotangents(v, f):
 
 
 @njit(cache=True)
-def _mixed_areas(v, f, cot, farea):
-    """Mixed Voronoi areas of Meyer et al. (2003)."""
+def _face_geometry(v, f):
+    """Cotangents (m, 3), mixed Voronoi areas (n,) and angle deficits (n,) in one pass.
+
+    The one kernel for these three per-mesh quantities (the stress solver calls it at
+    every evaluation; the public wrappers below use it too).
+    """
     n = v.shape[0]
+    m = f.shape[0]
+    cot = np.empty((m, 3))
     A = np.zeros(n)
-    for t in range(f.shape[0]):
+    s = np.zeros(n)
+    for t in range(m):
+        c0x = 0.0; c0y = 0.0; c0z = 0.0
         obtuse = -1
         for k in range(3):
-            if cot[t, k] < 0.0:
+            p = f[t, k]
+            q = f[t, (k + 1) % 3]
+            r = f[t, (k + 2) % 3]
+            ux = v[q, 0] - v[p, 0]; uy = v[q, 1] - v[p, 1]; uz = v[q, 2] - v[p, 2]
+            wx = v[r, 0] - v[p, 0]; wy = v[r, 1] - v[p, 1]; wz = v[r, 2] - v[p, 2]
+            dot = ux * wx + uy * wy + uz * wz
+            cx = uy * wz - uz * wy
+            cy = uz * wx - ux * wz
+            cz = ux * wy - uy * wx
+            if k == 0:
+                c0x = cx; c0y = cy; c0z = cz
+            ck = dot / np.sqrt(cx * cx + cy * cy + cz * cz)
+            cot[t, k] = ck
+            if ck < 0.0:
                 obtuse = k
         if obtuse < 0:
             for k in range(3):
                 i = f[t, k]
                 j = f[t, (k + 1) % 3]
                 l = f[t, (k + 2) % 3]
-                # edge i-j is opposite corner k+2, edge i-l opposite corner k+1
                 dij = 0.0
                 dil = 0.0
                 for d in range(3):
@@ -109,12 +129,16 @@ def _mixed_areas(v, f, cot, farea):
                     dil += (v[l, d] - v[i, d]) ** 2
                 A[i] += 0.125 * (dij * cot[t, (k + 2) % 3] + dil * cot[t, (k + 1) % 3])
         else:
+            fa = 0.5 * np.sqrt(c0x ** 2 + c0y ** 2 + c0z ** 2)
             for k in range(3):
                 if k == obtuse:
-                    A[f[t, k]] += 0.5 * farea[t]
+                    A[f[t, k]] += 0.5 * fa
                 else:
-                    A[f[t, k]] += 0.25 * farea[t]
-    return A
+                    A[f[t, k]] += 0.25 * fa
+        for k in range(3):
+            s[f[t, k]] += np.arctan2(1.0, cot[t, k])
+    K = 2.0 * np.pi - s
+    return cot, A, K
 
 
 @njit(cache=True)
@@ -141,17 +165,6 @@ def _vertex_normals(n, f, cross):
             for d in range(3):
                 N[f[t, k], d] += cross[t, d]
     return N
-
-
-@njit(cache=True)
-def _angle_sums(v, f, cot):
-    n = v.shape[0]
-    s = np.zeros(n)
-    for t in range(f.shape[0]):
-        for k in range(3):
-            # angle from its cotangent, in (0, pi)
-            s[f[t, k]] += np.arctan2(1.0, cot[t, k])
-    return s
 
 
 @njit(cache=True)
@@ -241,9 +254,7 @@ def cotangents(vertices, faces):
 def mixed_voronoi_areas(vertices, faces):
     """Mixed Voronoi vertex areas (Meyer et al. 2003), (n,) float64; they sum to the area."""
     v, f = _arrays(vertices, faces)
-    cot = _cotangents(v, f)
-    farea = 0.5 * np.linalg.norm(_face_cross(v, f), axis=1)
-    return _mixed_areas(v, f, cot, farea)
+    return _face_geometry(v, f)[1]
 
 
 def cotan_laplacian(vertices, faces):
@@ -295,10 +306,11 @@ def mean_curvature(vertices, faces, areas=None):
     normal (the projection of the mean-curvature vector on the normal).
     """
     v, f = _arrays(vertices, faces)
-    cot = _cotangents(v, f)
     cross = _face_cross(v, f)
     if areas is None:
-        areas = _mixed_areas(v, f, cot, 0.5 * np.linalg.norm(cross, axis=1))
+        cot, areas, _ = _face_geometry(v, f)
+    else:
+        cot = _cotangents(v, f)
     Y = _mean_curvature_vectors(v, f, cot)
     N = _vertex_normals(len(v), f, cross)
     return _projected_curvature(Y, N) / (4.0 * areas)
@@ -352,7 +364,7 @@ def integrated_mean_curvature_edges(vertices, faces):
 def angle_deficit(vertices, faces):
     """Integrated Gaussian curvature per vertex, ``2 pi - sum of angles``, (n,) float64."""
     v, f = _arrays(vertices, faces)
-    return 2.0 * np.pi - _angle_sums(v, f, _cotangents(v, f))
+    return _face_geometry(v, f)[2]
 
 
 def surface_area(vertices, faces):

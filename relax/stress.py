@@ -98,7 +98,7 @@ import scipy.sparse.linalg as spl
 from numba import njit
 
 from .defects import Defects
-from .geometry import _cotangents, _face_cross, _mixed_areas, enclosed_volume
+from .geometry import _face_geometry, enclosed_volume
 
 __all__ = [
     "StressResult",
@@ -739,61 +739,6 @@ def _charge_kernel(v, A, dv, core_abs, s0, s1, cut):
 
 
 @njit(cache=True)
-def _geometry_kernel(v, f):
-    """Cotangents (m, 3), mixed Voronoi areas (n,) and angle deficits (n,) in one pass.
-
-    Bit-identical to ``_cotangents``, ``_mixed_areas`` and ``_angle_sums`` of
-    :mod:`relax.geometry` (same expressions, same accumulation order).
-    """
-    n = v.shape[0]
-    m = f.shape[0]
-    cot = np.empty((m, 3))
-    A = np.zeros(n)
-    s = np.zeros(n)
-    for t in range(m):
-        c0x = 0.0; c0y = 0.0; c0z = 0.0
-        obtuse = -1
-        for k in range(3):
-            p = f[t, k]
-            q = f[t, (k + 1) % 3]
-            r = f[t, (k + 2) % 3]
-            ux = v[q, 0] - v[p, 0]; uy = v[q, 1] - v[p, 1]; uz = v[q, 2] - v[p, 2]
-            wx = v[r, 0] - v[p, 0]; wy = v[r, 1] - v[p, 1]; wz = v[r, 2] - v[p, 2]
-            dot = ux * wx + uy * wy + uz * wz
-            cx = uy * wz - uz * wy
-            cy = uz * wx - ux * wz
-            cz = ux * wy - uy * wx
-            if k == 0:
-                c0x = cx; c0y = cy; c0z = cz
-            ck = dot / np.sqrt(cx * cx + cy * cy + cz * cz)
-            cot[t, k] = ck
-            if ck < 0.0:
-                obtuse = k
-        if obtuse < 0:
-            for k in range(3):
-                i = f[t, k]
-                j = f[t, (k + 1) % 3]
-                l = f[t, (k + 2) % 3]
-                dij = 0.0
-                dil = 0.0
-                for d in range(3):
-                    dij += (v[j, d] - v[i, d]) ** 2
-                    dil += (v[l, d] - v[i, d]) ** 2
-                A[i] += 0.125 * (dij * cot[t, (k + 2) % 3] + dil * cot[t, (k + 1) % 3])
-        else:
-            fa = 0.5 * np.sqrt(c0x ** 2 + c0y ** 2 + c0z ** 2)
-            for k in range(3):
-                if k == obtuse:
-                    A[f[t, k]] += 0.5 * fa
-                else:
-                    A[f[t, k]] += 0.25 * fa
-        for k in range(3):
-            s[f[t, k]] += np.arctan2(1.0, cot[t, k])
-    K = 2.0 * np.pi - s
-    return cot, A, K
-
-
-@njit(cache=True)
 def _geometry_adjoint(v, f, sigma, p, wA, cvol, g):
     """Add to ``g`` the gradient of ``-p.(L sigma) + p.K + wA.A + cvol V``.
 
@@ -1118,8 +1063,7 @@ def charge_density(vertices, faces, defects, defect_vertices, areas=None):
     v, f = _arrays(vertices, faces)
     dv, s0, s1 = _check_defects(defects, defect_vertices, len(v))
     if areas is None:
-        cot = _cotangents(v, f)
-        areas = _mixed_areas(v, f, cot, 0.5 * np.sqrt((_face_cross(v, f) ** 2).sum(axis=1)))
+        areas = _face_geometry(v, f)[1]
     areas = np.ascontiguousarray(areas, dtype=np.float64)
     if areas.shape != (len(v),):
         raise StressError(f"areas must have shape ({len(v)},), got {areas.shape}")
@@ -1357,7 +1301,7 @@ class StressSolver:
 
     # -- internals ------------------------------------------------------------
     def _geometry(self, v):
-        return _geometry_kernel(v, self.faces)
+        return _face_geometry(v, self.faces)
 
     def _assemble(self, cot):
         return _fill_laplacian(cot, self.faces, self.slot_ij, self.slot_ji, self.slot_diag, self.nnz)
