@@ -187,12 +187,16 @@ def run_task(task):
     from .minimize import RelaxOptions, relax_droplet
     from shapes.templates import make_template
 
+    threads = numba.get_num_threads()
     numba.set_num_threads(1)
-    t0 = time.perf_counter()
-    tpl = make_template(task["template"], n_vertices=task["vertices"], core=task["core"])
-    params = Parameters(task["r"], task["gamma"], task["upsilon"], task["pi"])
-    res = relax_droplet(tpl.mesh.vertices, tpl.mesh.faces, tpl.defects, tpl.defect_vertices, params,
-                        RelaxOptions(max_iter=task["max_iter"], gtol=task["tol"]))
+    try:
+        t0 = time.perf_counter()
+        tpl = make_template(task["template"], n_vertices=task["vertices"], core=task["core"])
+        params = Parameters(task["r"], task["gamma"], task["upsilon"], task["pi"])
+        res = relax_droplet(tpl.mesh.vertices, tpl.mesh.faces, tpl.defects, tpl.defect_vertices, params,
+                            RelaxOptions(max_iter=task["max_iter"], gtol=task["tol"]))
+    finally:
+        numba.set_num_threads(threads)   # a serial sweep runs in the caller's process: leave it as found
     from .descriptors import left_family
 
     row = {"point": task["point"], "r": task["r"], "gamma": task["gamma"], "template": task["template"],
