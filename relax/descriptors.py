@@ -11,6 +11,9 @@ All descriptors are dimensionless for a mesh at R = 1 (lengths in R).
 - ``height_width``: z extent over the largest horizontal extent.
 - ``max_abs_H``: max |H| over vertices (units of 1/R); spikes and cones show here.
 - ``flat_fraction``: fraction of the area with |H| < 0.25 / R, the facets.
+- ``H_edge``: max |H| times the mean edge length: the smallest curvature radius in edge
+  lengths, inverted.  Above about 0.5 a feature (a cone tip, a rim wrinkle) is narrower than two
+  edges and the discrete energy of it is not to be trusted: refine the mesh.
 
 :func:`classify_shape` turns them into a family name with the thresholds in
 :data:`FAMILY_THRESHOLDS` (documented there), and :func:`left_family` tells
@@ -58,7 +61,7 @@ def shape_descriptors(vertices, faces, H=None, areas=None):
     -------
     dict of str -> float
         ``area, volume, R, area_ratio, asphericity, height_width, max_abs_H,
-        flat_fraction`` (lengths in the mesh's own units except the ratios;
+        flat_fraction, H_edge`` (lengths in the mesh's own units except the ratios;
         ``max_abs_H`` is multiplied by R so it is dimensionless).
     """
     v = np.asarray(vertices, dtype=np.float64)
@@ -90,6 +93,8 @@ def shape_descriptors(vertices, faces, H=None, areas=None):
         "height_width": height / width,
         "max_abs_H": float(np.abs(H).max() * R),
         "flat_fraction": float(areas[np.abs(H) * R < 0.25].sum() / A),
+        "H_edge": float(np.abs(H).max() * np.mean(np.linalg.norm(
+            v[np.asarray(faces)[:, 0]] - v[np.asarray(faces)[:, 1]], axis=1))),
     }
 
 

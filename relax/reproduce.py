@@ -246,14 +246,17 @@ def _write_report(out, s, quick, doc, facts, relaxed, sweep, seconds):
           "![Delta gamma](delta_gamma.png)", "",
           f"## 4. Free relaxation at r = {RELAX_POINT['r']:g}, Γ = {RELAX_POINT['gamma']:g}, "
           f"Υ = {RELAX_POINT['upsilon']:g}, Π = {RELAX_POINT['pi']:g} ({s.relax_vertices} vertices)", "",
-          "| template | status | E fixed | E relaxed | became | area ratio | max abs(H) R | iterations | s |",
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+          "| template | status | E fixed | E relaxed | became | area ratio | max abs(H) R | max abs(H) × edge | iterations | s |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, sm in relaxed.items():
         d = sm["descriptors"]["final"]
         L.append(f"| {name} | {sm['status']} | {sm['initial']['E']:.4g} | {sm['final']['E']:.4g} | "
-                 f"{sm['family']['final']} | {d['area_ratio']:.3f} | {d['max_abs_H']:.2f} | {sm['iterations']} | "
+                 f"{sm['family']['final']} | {d['area_ratio']:.3f} | {d['max_abs_H']:.2f} | {d.get('H_edge', float('nan')):.2f} | "
+                 f"{sm['iterations']} | "
                  f"{sm['seconds']:.0f} |")
-    L += ["", " ".join(f"![{n}](relax/{n}/final.png)" for n in relaxed), "",
+    L += ["", "max abs(H) × edge above about 0.5 means a feature narrower than two edges (cone tips at "
+          "disclinations, rim wrinkles): its discrete energy is mesh-dependent; refine before trusting it.", "",
+          " ".join(f"![{n}](relax/{n}/final.png)" for n in relaxed), "",
           "Messages: " + "; ".join(f"{n}: {sm['message']}" for n, sm in relaxed.items()), "",
           "## 5. Validation sweep", "",
           f"Grid r = {s.sweep_r}, Γ = {s.sweep_gamma} at {s.sweep_vertices} vertices, Υ = 4, Π = 0: the class of the "

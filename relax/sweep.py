@@ -48,7 +48,7 @@ log = logging.getLogger(__name__)
 
 TEMPLATES = ("sphere", "icosahedron", "platelet")
 TERMS = ("E_W", "E_H", "E_C", "E_S", "E_G")
-DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction")
+DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction", "H_edge")
 COLUMNS = (["point", "r", "gamma", "template", "status", "class", "left_family", "iterations", "evaluations",
             "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["E_relaxed"] + [f"{t}_relaxed" for t in TERMS]
            + ["Phi_fixed", "Phi_relaxed", "volume_error", "gradient_norm", "vertices_final"] + list(DESCRIPTORS))
