@@ -128,21 +128,8 @@ def _mean_normal(N, a, b, m):
 
 
 @njit(cache=True)
-def _is_neighbour(F, T, VH, u, w, guard):
-    h0 = VH[u]
-    h = h0
-    for _ in range(guard):
-        if _dst(F, h) == w:
-            return True
-        h = _nxt(T[h])
-        if h == h0:
-            return False
-    return True  # corrupted ring: report "exists" so that nothing is done
-
-
-@njit(cache=True)
 def _find_halfedge(F, T, VH, u, w, guard):
-    """The half-edge from ``u`` to ``w``, or -1."""
+    """The half-edge from ``u`` to ``w``; -1 if there is none, -2 if ``u``'s ring is corrupted."""
     h0 = VH[u]
     h = h0
     for _ in range(guard):
@@ -151,6 +138,13 @@ def _find_halfedge(F, T, VH, u, w, guard):
         h = _nxt(T[h])
         if h == h0:
             return -1
+    return -2
+
+
+@njit(cache=True)
+def _is_neighbour(F, T, VH, u, w, guard):
+    """Whether ``u`` and ``w`` share an edge; a corrupted ring reports "yes" so that nothing is done."""
+    return _find_halfedge(F, T, VH, u, w, guard) != -1
     return -1
 
 
