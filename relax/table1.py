@@ -69,8 +69,9 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
     """
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown E_H convention {convention!r}; use one of {CONVENTIONS}")
-    terms = energy_terms(vertices, faces, defects, defect_vertices, convention="signed", phi=phi)
-    v1, _ = normalise_to_unit_radius(vertices, faces)
+    v1, R = normalise_to_unit_radius(vertices, faces)
+    terms = energy_terms(v1, faces, defects, defect_vertices, convention="signed", phi=phi, normalise=False)
+    terms["R"] = R
     paper = spontaneous_curvature_energy(v1, faces, convention="paper")
     row = {k: float(terms[k]) for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
     row["E_H_signed"] = row["E_H"]
