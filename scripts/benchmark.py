@@ -68,8 +68,8 @@ def case_stress22k(repeat):
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from relax import geometry as geo
-    from relax.defects import read_defects, snap_to_vertices
+    from relax.mesh import geometry as geo
+    from relax.mesh.defects import read_defects, snap_to_vertices
     from relax.energy.total import normalise_to_unit_radius
     from relax.stress import charge_density, solve_stress
 
@@ -222,8 +222,8 @@ def case_stretching10k(repeat):
 
 def case_relax2562(repeat):
     from relax.energy.total import Parameters
-    from relax.evolver import evolver_available, run_evolver
-    from relax.minimize import RelaxOptions, relax_droplet
+    from relax.workflows.evolver import evolver_available, run_evolver
+    from relax.optimize import RelaxOptions, relax_droplet
     from shapes.templates import icosahedron
 
     t = icosahedron(n_vertices=2562)
@@ -261,7 +261,7 @@ def case_relax10k(repeat):
     """The objective evaluations of a real relaxation at 10,242 vertices (issue 4's target)."""
     from relax import stress as _stress
     from relax.energy.total import Parameters
-    from relax.minimize import DropletObjective, RelaxOptions, relax_droplet
+    from relax.optimize import DropletObjective, RelaxOptions, relax_droplet
     from shapes.templates import make_template
 
     t = make_template("icosahedron", n_vertices=10242)
@@ -338,8 +338,8 @@ def case_relax10k(repeat):
 
 _IMPORT_SNIPPET = (
     "import time; t=time.perf_counter(); import numpy as np; "
-    "from shapes.templates import sphere; from relax.table1 import table_row; "
-    "from relax.minimize import DropletObjective; from relax.energy.total import Parameters; "
+    "from shapes.templates import sphere; from relax.tables.table1 import table_row; "
+    "from relax.optimize import DropletObjective; from relax.energy.total import Parameters; "
     "s=sphere(n_vertices=642); table_row(s.mesh.vertices, s.mesh.faces, s.defects, s.defect_vertices); "
     "o=DropletObjective(s.mesh.vertices, s.mesh.faces, s.defects, s.defect_vertices, "
     "Parameters(1.0, 1.0, 1.0, 0.0), 4*np.pi/3, None); o(o.initial_u()); print(time.perf_counter()-t)"

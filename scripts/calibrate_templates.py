@@ -34,7 +34,7 @@ import time
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
-from relax import geometry as g
+from relax.mesh import geometry as g
 from shapes import rounding as rnd
 from shapes import templates as tp
 

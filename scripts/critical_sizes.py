@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from relax.cli import add_figure_options, add_table_options, figure_paths
+from relax.workflows.cli import add_figure_options, add_table_options, figure_paths
 from relax import phase
 from relax.tables import TableUnavailableError, load_table
 
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
             ups = np.linspace(0.0, top, args.n_upsilon)
         cs = phase.critical_sizes(table, gammas, pis, ups)
         if figs:
-            from relax.plots import plot_critical_sizes, save_figure
+            from relax.viz.plots import plot_critical_sizes, save_figure
             fig = plot_critical_sizes(cs)
             for p in figs:
                 save_figure(fig, p)

@@ -17,11 +17,11 @@ import sys
 
 import numpy as np
 
-from relax.cli import add_figure_options, add_table_options, figure_paths
-from relax import fit as dgfit
+from relax.workflows.cli import add_figure_options, add_table_options, figure_paths
+from relax.phase import fit as dgfit
 from relax.phase import json_safe
 from relax.tables import TableUnavailableError, load_table
-from relax.units import G_DEFAULT, T_DEFAULT
+from relax.phase.units import G_DEFAULT, T_DEFAULT
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
             result = res.to_dict()
             result["curve"] = {"R_um": R, "delta_gamma_mN_per_m": curve}
         if figs:
-            from relax.plots import plot_delta_gamma, save_figure
+            from relax.viz.plots import plot_delta_gamma, save_figure
             fig = plot_delta_gamma(R, curve, fit=res, label=f"$Y$ = {args.Y:g} mN/m, $H_0^{{-1}}$ = {args.H0_inv:g} nm"
                                    if args.predict else "model")
             for p in figs:

@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 
-from relax.cli import add_figure_options, add_table_options, figure_paths
+from relax.workflows.cli import add_figure_options, add_table_options, figure_paths
 from relax import phase
 from relax.tables import TableUnavailableError, load_table
 
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
                                  gamma_range=(args.gamma_min, args.gamma_max), n_r=args.n_r,
                                  n_gamma=args.n_gamma)
         if figs:
-            from relax.plots import plot_phase_diagram, save_figure
+            from relax.viz.plots import plot_phase_diagram, save_figure
             fig = plot_phase_diagram(pd)
             for p in figs:
                 save_figure(fig, p)

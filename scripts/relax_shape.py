@@ -22,9 +22,9 @@ import logging
 import sys
 from pathlib import Path
 
-from relax.defects import DefectError
+from relax.mesh.defects import DefectError
 from relax.mesh import MeshError
-from relax.runner import ConfigError, RunConfig, load_config_file, run_relaxation
+from relax.workflows.runner import ConfigError, RunConfig, load_config_file, run_relaxation
 
 KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "max_iter", "tol",
         "out", "checkpoint_every", "snapshot_every", "segment")

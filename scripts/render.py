@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from relax.render import render_field
+from relax.viz.render import render_field
 from relax.stress import solve_stress
 from relax.tables import SHAPES
 from shapes.templates import make_template

@@ -12,7 +12,7 @@ import argparse
 import logging
 import sys
 
-from relax.reproduce import reproduce, settings
+from relax.workflows.reproduce import reproduce, settings
 
 
 def main(argv=None):

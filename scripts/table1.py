@@ -19,9 +19,9 @@ import math
 import sys
 from pathlib import Path
 
-from relax.fields import surface_fields
+from relax.viz.fields import surface_fields
 from relax.io import to_json, write_vtu
-from relax.table1 import DEFAULT_VERTICES, compute_table, mesh_row
+from relax.tables.table1 import DEFAULT_VERTICES, compute_table, mesh_row
 from relax.tables import SHAPES, paper_table
 
 ROWS = [("E_W", "E_W"), ("E_H", "E_H"), ("E_H_signed", "E_H signed"), ("E_H_paper", "E_H paper"),

@@ -18,9 +18,9 @@ import logging
 import sys
 from pathlib import Path
 
-from relax.runner import ConfigError, load_config_file
-from relax.sweep import SweepConfig, SweepError, run_sweep
-from relax.sweep_report import write_report
+from relax.workflows.runner import ConfigError, load_config_file
+from relax.workflows.sweep import SweepConfig, SweepError, run_sweep
+from relax.workflows.report import write_report
 
 KEYS = ("r", "gamma", "upsilon", "pi", "vertices", "core", "templates", "max_iter", "tol", "workers",
         "scheduler", "out")

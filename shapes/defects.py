@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from relax.defects import Defects
+from relax.mesh.defects import Defects
 
 from .polyhedra import icosahedron, prism_side_for_unit_volume
 

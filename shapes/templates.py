@@ -69,8 +69,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from relax.defects import Defects, snap_to_vertices
-from relax.mesh import Mesh
+from relax.mesh.defects import Defects, snap_to_vertices
+from relax.mesh.base import Mesh
 
 from . import rounding as rnd
 from .defects import DEFAULT_CORE, icosahedral_defects, platelet_defects

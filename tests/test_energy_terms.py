@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from relax import geometry
+from relax.mesh import geometry
 from relax.energy.buoyancy import buoyancy_energy, buoyancy_energy_and_gradient
 from relax.energy.capillary import capillary_energy, capillary_energy_and_gradient
 from relax.energy.fused import TERMS, FusedWorkspace, geometric_energies_and_gradients

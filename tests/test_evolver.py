@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from relax import evolver as ev
+from relax.workflows import evolver as ev
 
 THREE_PI = 3.0 * math.pi
 R_, GAMMA = 0.5, 3.0

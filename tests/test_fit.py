@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relax import fit
+from relax.phase import fit
 from relax.tables import load_table
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from relax import geometry as g
+from relax.mesh import geometry as g
 from relax.mesh import Mesh
 import reference as ref
 

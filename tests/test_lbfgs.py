@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from relax.lbfgs import LBFGSOptions, LBFGSState, converged, lbfgs_step, new_state
+from relax.optimize.lbfgs import LBFGSOptions, LBFGSState, converged, lbfgs_step, new_state
 
 
 def rosenbrock(x):

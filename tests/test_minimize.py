@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from relax import geometry as geo
+from relax.mesh import geometry as geo
 from relax.energy.total import Parameters, combine
-from relax.minimize import DropletObjective, RelaxOptions, relax_droplet
+from relax.optimize import DropletObjective, RelaxOptions, relax_droplet
 from shapes.templates import make_template
 
 V0 = 4 * np.pi / 3
@@ -178,7 +178,7 @@ def test_each_term_gradient_on_perturbed_templates(templates, name):
 @pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
 def test_paper_working_point_runs_to_a_documented_status(templates, name):
     """r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0: the regime with negative bare tension (SPEC section 5)."""
-    from relax.minimize import STATUSES
+    from relax.optimize import STATUSES
 
     t = templates[name]
     res = relax_droplet(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices,

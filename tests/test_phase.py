@@ -120,7 +120,7 @@ def test_bad_table_files(tmp_path):
 
 
 def test_computed_unavailable_is_clear(monkeypatch):
-    monkeypatch.setitem(sys.modules, "relax.table1", None)   # forces ImportError
+    monkeypatch.setitem(sys.modules, "relax.tables.table1", None)   # forces ImportError
     with pytest.raises(TableUnavailableError, match="relax.table1.compute_table"):
         load_table("computed")
     with pytest.raises(ValueError, match="convention must be"):
@@ -133,7 +133,7 @@ def test_computed_with_missing_dependency_is_clear(monkeypatch):
     def compute_table(**kwargs):
         raise ModuleNotFoundError("No module named 'shapes.templates'")
 
-    monkeypatch.setitem(sys.modules, "relax.table1", types.SimpleNamespace(compute_table=compute_table))
+    monkeypatch.setitem(sys.modules, "relax.tables.table1", types.SimpleNamespace(compute_table=compute_table))
     with pytest.raises(TableUnavailableError, match="shapes.templates"):
         load_table("computed", vertices=642)
 
@@ -146,7 +146,7 @@ def test_computed_uses_compute_table(monkeypatch):
         calls.update(vertices=vertices, convention=convention)
         return {s: dict(v, Phi=0.0, vertices=vertices) for s, v in T1.items()}
 
-    monkeypatch.setitem(sys.modules, "relax.table1", types.SimpleNamespace(compute_table=compute_table))
+    monkeypatch.setitem(sys.modules, "relax.tables.table1", types.SimpleNamespace(compute_table=compute_table))
     t = load_table("computed", vertices=2000, convention="paper")
     assert calls == {"vertices": 2000, "convention": "paper"}
     assert t.convention == "paper" and t.name == "computed-paper-N2000"

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from relax.geometry import vertex_normals, face_normals
+from relax.mesh.geometry import vertex_normals, face_normals
 from relax.mesh import validate_closed_surface, unique_edges, signed_volume
-from relax import remesh as rm
+from relax.mesh import remesh as rm
 
 
 # ----------------------------------------------------------------------------

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from relax.defects import DefectError
+from relax.mesh.defects import DefectError
 from relax.mesh import MeshError
-from relax.runner import ConfigError, RunConfig, prepare_run, run_relaxation
+from relax.workflows.runner import ConfigError, RunConfig, prepare_run, run_relaxation
 
 BASE = dict(shape="icosahedron", vertices=642, r=0.5, gamma=3.0, max_iter=120, segment=40,
             checkpoint_every=10, snapshot_every=30, render=False)

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from relax.defects import Defects, snap_to_vertices
+from relax.mesh.defects import Defects, snap_to_vertices
 from relax.energy.stretching import stretching_energy, stretching_energy_and_gradient, time_stretching
-from relax.geometry import angle_deficit, cotan_laplacian, mixed_voronoi_areas
+from relax.mesh.geometry import angle_deficit, cotan_laplacian, mixed_voronoi_areas
 from relax.mesh import orient_outward, signed_volume
 from relax.stress import (StressError, StressSolver, charge_density, nested_dissection_order,
                           solve_stress)
@@ -98,7 +98,7 @@ def reference_defects():
     path = os.path.join(REF, "def_faces.tmp")
     if not os.path.isfile(path):
         pytest.skip("reference defect file not available")
-    from relax.defects import read_defects
+    from relax.mesh.defects import read_defects
     return read_defects(path)
 
 
@@ -117,7 +117,7 @@ def test_icosphere_fivefold_vertices_sit_on_defects():
 
 def test_nested_dissection_is_a_permutation():
     v, f = unit_sphere(3)
-    from relax.stress import _edges
+    from relax.stress.poisson import _edges
     e, _ = _edges(f, len(v))
     p = nested_dissection_order(v, e, leaf=16)
     assert np.array_equal(np.sort(p), np.arange(len(v)))

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relax.defects import DefectError, read_defects
-from relax.table1 import compute_table, mesh_row
+from relax.mesh.defects import DefectError, read_defects
+from relax.tables.table1 import compute_table, mesh_row
 from relax.tables import paper_table
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference"
@@ -139,7 +139,7 @@ def test_script_errors(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
 def test_table_row_invariant_under_translation_rotation_and_scaling(name):
     """The five numbers are R-normalised: any rigid motion plus uniform scaling leaves them unchanged."""
-    from relax.table1 import table_row
+    from relax.tables.table1 import table_row
     from shapes.templates import make_template
 
     t = make_template(name, n_vertices=642)

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from relax import geometry as g
-from relax.defects import snap_to_vertices
+from relax.mesh import geometry as g
+from relax.mesh.defects import snap_to_vertices
 from shapes import rounding as rnd
 from shapes import templates as tp
 from shapes.defects import icosahedral_defects, platelet_defects
@@ -181,7 +181,7 @@ MUST_SHOW_TOL = {"sphere": {"E_W": 0.02, "E_C": 0.02, "E_G": 0.02},
 @pytest.mark.slow
 @pytest.mark.parametrize("name", tp.TEMPLATE_NAMES)
 def test_must_show_table1_at_40962(name):
-    from relax.table1 import table_row
+    from relax.tables.table1 import table_row
 
     t = build(name, 40962)
     assert t.mesh.n_vertices == 40962

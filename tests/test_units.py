@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from relax import units
-from relax.units import Dimensionless, PhysicalParams, to_dimensionless, to_physical
+from relax.phase import units
+from relax.phase.units import Dimensionless, PhysicalParams, to_dimensionless, to_physical
 
 PAPER = dict(kappa_kT=1e3, H0_inv_nm=58.0, Y_mN_per_m=4.4, drho_g_per_cm3=0.25)
 

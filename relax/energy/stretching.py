@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from ..stress import StressError, StressSolver
+from ..stress.poisson import StressError, StressSolver
 
 __all__ = ["stretching_energy", "stretching_energy_and_gradient", "time_stretching",
            "reset_stretching_cache", "stretching_cache_state", "restore_stretching_cache"]

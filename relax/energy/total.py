@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import geometry as geo
-from ..tables import TERMS
+from ..mesh import geometry as geo
+from ..tables.energy_tables import TERMS
 from .buoyancy import buoyancy_energy
 from .capillary import capillary_energy
 from .spontaneous import spontaneous_curvature_energy
@@ -146,7 +146,7 @@ def energy_terms(vertices, faces, defects=None, defect_vertices=None, *, convent
         "stress": None,
     }
     if defects is not None:
-        from ..stress import solve_stress
+        from ..stress.poisson import solve_stress
 
         if defect_vertices is None:
             raise ValueError("defect_vertices are needed with defects")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..geometry import enclosed_volume
+from ..mesh.geometry import enclosed_volume
 from .fused import _arrays
 
 __all__ = ["volume", "volume_and_gradient"]

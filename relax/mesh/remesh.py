@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import vertex_normals, face_areas
-from .mesh import unique_edges, signed_volume
+from .base import unique_edges, signed_volume
 
 __all__ = [
     "flip_edges",

@@ -61,7 +61,7 @@ import time
 
 import numpy as np
 
-from .mesh import signed_volume
+from ..mesh.base import signed_volume
 
 __all__ = ["UNIT_VOLUME", "evolver_executable", "evolver_available", "evolver_energy_parameters",
            "write_fe", "command_script", "run_evolver", "evaluate_evolver_energy", "EvolverError"]

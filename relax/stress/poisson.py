@@ -97,8 +97,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 from numba import njit
 
-from .defects import Defects
-from .geometry import _face_geometry, enclosed_volume
+from ..mesh.defects import Defects
+from ..mesh.geometry import _face_geometry, enclosed_volume
 
 __all__ = [
     "StressResult",

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry as geo
+from ..mesh import geometry as geo
 
 __all__ = ["surface_fields"]
 

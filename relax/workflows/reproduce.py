@@ -36,7 +36,7 @@ __all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings"]
 log = logging.getLogger(__name__)
 
 RELAX_POINT = {"r": 10.0, "gamma": 0.33, "upsilon": 4.0, "pi": 0.0}
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference"
+REF = Path(__file__).resolve().parents[3] / "shared" / "reference"
 
 
 @dataclass(frozen=True)
@@ -61,8 +61,8 @@ def settings(quick):
 
 
 def _table_stage(out, s, log_):
-    from .table1 import compute_table, mesh_row
-    from .tables import SHAPES, paper_table, table_from_mapping
+    from ..tables.table1 import compute_table, mesh_row
+    from ..tables.energy_tables import SHAPES, paper_table, table_from_mapping
 
     path = out / "table1.json"
     if path.exists():
@@ -75,7 +75,7 @@ def _table_stage(out, s, log_):
             for shape, fname in (("icosahedron", "ico5.msh"), ("sphere", "ico12.msh")):
                 row, *_ = mesh_row(REF / fname, REF / "def_faces.tmp", convention="paper")
                 doc["authors"][shape] = {k: v for k, v in row.items() if k != "stress"}
-        from .io import write_json
+        from ..io.meshio_io import write_json
 
         write_json(path, doc)
     paper = paper_table()
@@ -99,10 +99,10 @@ def _table_stage(out, s, log_):
 
 
 def _figure_stage(out, tables):
-    from . import phase
-    from .fit import transition_tensions
-    from .plots import plot_critical_sizes, plot_delta_gamma, plot_phase_diagram, save_figure
-    from .tables import paper_table
+    from ..phase import diagram as phase
+    from ..phase.fit import transition_tensions
+    from ..viz.plots import plot_critical_sizes, plot_delta_gamma, plot_phase_diagram, save_figure
+    from ..tables.energy_tables import paper_table
 
     import matplotlib.pyplot as plt
 
@@ -134,8 +134,8 @@ def _figure_stage(out, tables):
 
 
 def _render_stage(out, vertices):
-    from .render import render_field
-    from .stress import solve_stress
+    from ..viz.render import render_field
+    from ..stress.poisson import solve_stress
     from shapes.templates import make_template
 
     for name in ("sphere", "icosahedron", "platelet"):
@@ -172,7 +172,7 @@ def _relax_stage(out, s):
 
 def _sweep_stage(out, s, workers):
     from .sweep import SweepConfig, run_sweep
-    from .sweep_report import write_report
+    from .report import write_report
 
     cfg = SweepConfig(out=str(out / "sweep"), r=s.sweep_r, gamma=s.sweep_gamma, upsilon=4.0, pi=0.0,
                       vertices=s.sweep_vertices, max_iter=s.sweep_max_iter, workers=workers)
@@ -208,7 +208,7 @@ def reproduce(out, quick=False, workers=0):
 
 
 def _write_report(out, s, quick, doc, facts, relaxed, sweep, seconds):
-    from .tables import paper_table
+    from ..tables.energy_tables import paper_table
 
     paper = paper_table()
     ours = doc["ours"]

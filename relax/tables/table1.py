@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry as geo
-from .defects import Defects, read_defects, snap_to_vertices
-from .energy.spontaneous import spontaneous_curvature_energy
-from .energy.total import CONVENTIONS, energy_terms, normalise_to_unit_radius
-from .io import read_mesh
-from .tables import SHAPES
+from ..mesh import geometry as geo
+from ..mesh.defects import Defects, read_defects, snap_to_vertices
+from ..energy.spontaneous import spontaneous_curvature_energy
+from ..energy.total import CONVENTIONS, energy_terms, normalise_to_unit_radius
+from ..io.meshio_io import read_mesh
+from .energy_tables import SHAPES
 
 __all__ = ["mesh_statistics", "table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
 

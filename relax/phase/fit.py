@@ -42,9 +42,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from relax import phase
-from relax.tables import EnergyTable
-from relax.units import (G_DEFAULT, T_DEFAULT, PhysicalParams, kappa_joule, tension_scale_mN_per_m,
+from relax.phase import diagram as phase
+from relax.tables.energy_tables import EnergyTable
+from relax.phase.units import (G_DEFAULT, T_DEFAULT, PhysicalParams, kappa_joule, tension_scale_mN_per_m,
                          to_dimensionless)
 
 __all__ = [

@@ -45,10 +45,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import geometry as geo
-from .descriptors import classify_shape, left_family, shape_descriptors
-from .energy.fused import geometric_energies_and_gradients
-from .energy.total import Parameters, combine
+from ..mesh import geometry as geo
+from ..mesh.descriptors import classify_shape, left_family, shape_descriptors
+from ..energy.fused import geometric_energies_and_gradients
+from ..energy.total import Parameters, combine
 from .lbfgs import LBFGSOptions, LBFGSState, converged, lbfgs_step, new_state
 
 __all__ = ["RelaxOptions", "DropletObjective", "RelaxResult", "relax_droplet", "STATUSES", "evaluate_terms"]
@@ -136,7 +136,7 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
     out = {"E_W": float(vals[0]), "E_H": float(vals[1]), "E_C": float(vals[2]), "E_G": float(vals[3]),
            "volume": float(vals[4]), "E_S": float("nan"), "Phi": float("nan")}
     if defects is not None:
-        from .stress import solve_stress
+        from ..stress.poisson import solve_stress
 
         res = solve_stress(vertices, faces, defects, defect_vertices, phi=phi)
         out["E_S"], out["Phi"] = float(res.energy), float(res.phi)
@@ -193,8 +193,8 @@ class DropletObjective:
         # checkpoint so that a resumed run is bit-identical (relax.stress.StressSolver)
         self.stress_solver = None
         if self.use_stress:
-            from .energy.stretching import LEAF
-            from .stress import StressSolver
+            from ..energy.stretching import LEAF
+            from ..stress.poisson import StressSolver
 
             if stress_state is not None:
                 self.stress_solver = StressSolver.from_state(self.faces, defects, self.defect_vertices,
@@ -240,7 +240,7 @@ class DropletObjective:
             P, self.faces, w["E_W"], w["E_H"], w["E_C"], w["E_G"], z_wall=self.z_wall)
         E = vals[0] * w["E_W"] + vals[1] * w["E_H"] + vals[2] * w["E_C"] + vals[3] * w["E_G"]
         if self.use_stress:
-            from .energy.stretching import stretching_energy_and_gradient
+            from ..energy.stretching import stretching_energy_and_gradient
 
             es, gs = stretching_energy_and_gradient(P, self.faces, self.defects, self.defect_vertices, phi=self.phi,
                                                     solver=self.stress_solver)
@@ -547,7 +547,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
                 break
             base, faces_new, dv_new = P, obj.faces, dv
             if options.upkeep and (amin < options.upkeep_min_angle or not quiet):
-                from .remesh import upkeep as mesh_upkeep
+                from ..mesh.remesh import upkeep as mesh_upkeep
 
                 res = mesh_upkeep(P, obj.faces, dv if dv is not None else np.zeros(0, np.int64), edge0,
                                   smoothing_iterations=options.smoothing_iterations,

@@ -20,8 +20,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import LogLocator, NullFormatter, StrMethodFormatter
 
-from relax.phase import PAIRS, CriticalSizes, PhaseDiagram
-from relax.tables import SHAPES
+from relax.phase.diagram import PAIRS, CriticalSizes, PhaseDiagram
+from relax.tables.energy_tables import SHAPES
 
 __all__ = [
     "COLUMN_WIDTH_IN",

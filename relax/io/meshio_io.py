@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mesh import Mesh, MeshError
+from ..mesh.base import Mesh, MeshError
 
 __all__ = ["read_mesh", "write_vtu", "write_pvd", "atomic_write_text", "write_json", "MeshError"]
 

@@ -240,7 +240,7 @@ def table_from_mapping(data: Mapping[str, Any], *, name: str | None = None,
 
 def paper_table() -> EnergyTable:
     """Table 1 of the paper as printed (from ``relax/data/table1_paper.json``)."""
-    text = resources.files("relax").joinpath("data", _PAPER_FILE).read_text(encoding="utf-8")
+    text = resources.files("relax.tables").joinpath("data", _PAPER_FILE).read_text(encoding="utf-8")
     return table_from_mapping(json.loads(text), source=None)
 
 
@@ -333,7 +333,7 @@ def _computed_table(vertices: int | None, convention: str) -> EnergyTable:
             raise ValueError(f"vertices must be a positive integer, got {vertices!r}")
         vertices = int(vertices)
     try:
-        from relax.table1 import compute_table  # lazy: the module may not exist yet
+        from relax.tables.table1 import compute_table  # lazy: the module may not exist yet
     except ImportError as exc:
         raise TableUnavailableError(
             "--table computed needs relax.table1.compute_table, which is not available in this "

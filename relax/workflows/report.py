@@ -73,7 +73,7 @@ def summarise(out):
 def _background(ax, table, upsilon, pi, r_lim, g_lim):
     from matplotlib.colors import ListedColormap
 
-    from . import phase
+    from ..phase import diagram as phase
 
     r = np.geomspace(r_lim[0], r_lim[1], 300)
     g = np.linspace(g_lim[0], g_lim[1], 240)
@@ -117,8 +117,8 @@ def write_report(out, tables=None, overwrite=True):
     s = summarise(out)
     cfg = s["config"]
     if tables is None:
-        from .table1 import compute_table
-        from .tables import table_from_mapping
+        from ..tables.table1 import compute_table
+        from ..tables.energy_tables import table_from_mapping
 
         tables = {}
         for conv in ("paper", "signed"):

@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import geometry as geo
-from .defects import Defects, read_defects, snap_to_vertices
-from .energy.total import Parameters, normalise_to_unit_radius
-from .io import atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
-from .minimize import RelaxOptions, relax_droplet
+from ..mesh import geometry as geo
+from ..mesh.defects import Defects, read_defects, snap_to_vertices
+from ..energy.total import Parameters, normalise_to_unit_radius
+from ..io.meshio_io import atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
+from ..optimize.minimize import RelaxOptions, relax_droplet
 
 __all__ = ["RunConfig", "ConfigError", "prepare_run", "run_relaxation", "load_config_file"]
 
@@ -299,7 +299,7 @@ def _write_outputs(prep: Prepared, res, out: Path, fields_fn):
     png = None
     if prep.config.render:
         try:
-            from .render import render_field
+            from ..viz.render import render_field
 
             H = geo.mean_curvature(v, f)
             render_field(out / "final.png", v, f, H, label="H (1/R)",
@@ -346,8 +346,8 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     else:
         write_json(out / "config.json", {**config.as_dict(), "fingerprint": prep.fingerprint})
 
-    from .fields import surface_fields
-    from .stress import solve_stress
+    from ..viz.fields import surface_fields
+    from ..stress.poisson import solve_stress
 
     def fields_fn(v, f, dv):
         st = None

@@ -35,7 +35,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from numpy.polynomial import polynomial as P
 
-from relax.tables import SHAPES, EnergyTable
+from relax.tables.energy_tables import SHAPES, EnergyTable
 
 __all__ = [
     "PAIRS",

@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .descriptors import classify_shape
-from .energy.total import Parameters
-from .io import atomic_write_text, write_vtu
+from ..mesh.descriptors import classify_shape
+from ..energy.total import Parameters
+from ..io.meshio_io import atomic_write_text, write_vtu
 
 __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", "run_sweep", "read_results",
            "COLUMNS", "TEMPLATES"]
@@ -183,8 +183,8 @@ def run_task(task):
     """
     import numba
 
-    from . import geometry as geo
-    from .minimize import RelaxOptions, relax_droplet
+    from ..mesh import geometry as geo
+    from ..optimize.minimize import RelaxOptions, relax_droplet
     from shapes.templates import make_template
 
     threads = numba.get_num_threads()
@@ -197,7 +197,7 @@ def run_task(task):
                             RelaxOptions(max_iter=task["max_iter"], gtol=task["tol"]))
     finally:
         numba.set_num_threads(threads)   # a serial sweep runs in the caller's process: leave it as found
-    from .descriptors import left_family
+    from ..mesh.descriptors import left_family
 
     row = {"point": task["point"], "r": task["r"], "gamma": task["gamma"], "template": task["template"],
            "status": res.status, "class": res.final["family"],

@@ -1,0 +1,4 @@
+"""Layer 1: reading and writing meshes and results (:mod:`.meshio_io`)."""
+from .meshio_io import MeshError, atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
+
+__all__ = ["read_mesh", "write_vtu", "write_pvd", "atomic_write_text", "write_json", "to_json", "MeshError"]

@@ -1,0 +1,12 @@
+"""Layer 0: the triangle mesh and everything computed from it alone.
+
+- :mod:`.base` — :class:`Mesh` (validated ``vertices (n, 3) float64``, ``faces (m, 3) int64``),
+  edges, orientation, signed volume
+- :mod:`.geometry` — numba kernels: normals, areas, cotangents, curvatures, volume
+- :mod:`.defects` — :class:`Defects` (disclination positions and charges) and their files
+- :mod:`.remesh` — mesh upkeep during a relaxation (flips, splits, collapses, smoothing)
+- :mod:`.descriptors` — shape descriptors and the shape classes of a relaxed mesh
+"""
+from .base import Mesh, MeshError, orient_outward, signed_volume, unique_edges, validate_closed_surface
+
+__all__ = ["Mesh", "MeshError", "validate_closed_surface", "orient_outward", "unique_edges", "signed_volume"]

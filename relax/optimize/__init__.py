@@ -1,0 +1,8 @@
+"""Layer 3: free-shape relaxation.
+
+- :mod:`.lbfgs` — a small serialisable (projected) L-BFGS
+- :mod:`.minimize` — the volume-exact objective, the relax loop and its statuses
+"""
+from .minimize import STATUSES, DropletObjective, RelaxOptions, RelaxResult, evaluate_terms, relax_droplet
+
+__all__ = ["RelaxOptions", "DropletObjective", "RelaxResult", "relax_droplet", "STATUSES", "evaluate_terms"]

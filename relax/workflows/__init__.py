@@ -1,0 +1,8 @@
+"""Layer 6: workflows that orchestrate the layers below.
+
+- :mod:`.runner` — one free-shape relaxation run (config, checkpoints, snapshots, summary)
+- :mod:`.sweep` and :mod:`.report` — the validation sweep and its report
+- :mod:`.reproduce` — the main job (every figure, the relaxations, a sweep, one report)
+- :mod:`.evolver` — the Surface Evolver comparison
+- :mod:`.cli` — argparse options shared by the scripts
+"""
