@@ -11,7 +11,7 @@ import trimesh
 from relax.mesh import geometry
 from relax.energy.buoyancy import buoyancy_energy, buoyancy_energy_and_gradient
 from relax.energy.capillary import capillary_energy, capillary_energy_and_gradient
-from relax.energy.fused import TERMS, FusedWorkspace, geometric_energies_and_gradients
+from relax.energy.fused import FUSED_OUTPUTS, FusedWorkspace, geometric_energies_and_gradients
 from relax.energy.spontaneous import (
     spontaneous_curvature_energy,
     spontaneous_curvature_energy_and_gradient,
@@ -425,7 +425,7 @@ def test_fused_matches_terms(mesh, z_wall):
     per = [willmore_energy_and_gradient(v, f), spontaneous_curvature_energy_and_gradient(v, f),
            capillary_energy_and_gradient(v, f), buoyancy_energy_and_gradient(v, f, z_wall=z_wall),
            volume_and_gradient(v, f)]
-    assert TERMS == ("willmore", "spontaneous", "capillary", "buoyancy", "volume")
+    assert FUSED_OUTPUTS == ("willmore", "spontaneous", "capillary", "buoyancy", "volume")
     np.testing.assert_allclose(values, [p[0] for p in per], rtol=1e-12)
     g_ref = sum(wi * p[1] for wi, p in zip(w, per[:4]))
     np.testing.assert_allclose(g, g_ref, atol=1e-12 * np.abs(g_ref).max())

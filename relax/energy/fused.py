@@ -56,11 +56,11 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["TERMS", "FusedWorkspace", "geometric_energies_and_gradients"]
+__all__ = ["FUSED_OUTPUTS", "FusedWorkspace", "geometric_energies_and_gradients"]
 
 #: Order of the entries of ``values`` returned by
 #: :func:`geometric_energies_and_gradients`.
-TERMS = ("willmore", "spontaneous", "capillary", "buoyancy", "volume")
+FUSED_OUTPUTS = ("willmore", "spontaneous", "capillary", "buoyancy", "volume")
 
 
 # ----------------------------------------------------------------------------
@@ -636,7 +636,7 @@ def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontane
     -------
     values : (5,) float64
         Raw, unweighted ``(E_W, E_H, E_C, E_G, V)`` in the order of
-        :data:`TERMS` (E_H in the signed convention).
+        :data:`FUSED_OUTPUTS` (E_H in the signed convention).
     gradient : (n, 3) float64
         ``w_willmore dE_W + w_spontaneous dE_H + w_capillary dE_C + w_buoyancy dE_G``.
     volume_gradient : (n, 3) float64

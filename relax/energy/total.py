@@ -17,13 +17,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..mesh import geometry as geo
-from ..tables.energy_tables import TERMS
 from .buoyancy import buoyancy_energy
 from .capillary import capillary_energy
 from .spontaneous import spontaneous_curvature_energy
 from .willmore import willmore_energy
 
 __all__ = ["TERMS", "CONVENTIONS", "Parameters", "combine", "energy_terms", "normalise_to_unit_radius"]
+
+#: Term names, in the order of the columns of :attr:`relax.tables.EnergyTable.values`.
+TERMS: tuple[str, ...] = ("E_W", "E_H", "E_C", "E_S", "E_G")
 
 CONVENTIONS = ("signed", "paper")
 

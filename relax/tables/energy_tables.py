@@ -58,6 +58,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from relax.energy.total import TERMS
+from relax.tables.names import SHAPES
+
 __all__ = [
     "SHAPES",
     "TERMS",
@@ -68,10 +71,6 @@ __all__ = [
     "paper_table",
 ]
 
-#: Template names, in the order used for every shape-indexed array.
-SHAPES: tuple[str, ...] = ("sphere", "icosahedron", "platelet")
-#: Term names, in the order of the columns of :attr:`EnergyTable.values`.
-TERMS: tuple[str, ...] = ("E_W", "E_H", "E_C", "E_S", "E_G")
 
 _STRICTLY_POSITIVE = ("E_W", "E_C")
 _PAPER_FILE = "table1_paper.json"

@@ -17,7 +17,7 @@ from ..mesh.defects import Defects, read_defects, snap_to_vertices
 from ..energy.spontaneous import spontaneous_curvature_energy
 from ..energy.total import CONVENTIONS, energy_terms, normalise_to_unit_radius
 from ..io.meshio_io import read_mesh
-from .energy_tables import SHAPES
+from .names import SHAPES
 
 __all__ = ["mesh_statistics", "table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
 
