@@ -1,8 +1,15 @@
 """droplet-relax: faceting and flattening of emulsion droplets with a frozen crystalline interface.
 
-Subpackages and modules (data flows one way):
-shapes (templates, defect layouts) -> relax.mesh / relax.defects -> relax.energy (terms) and
-relax.stress -> relax.minimize (relaxation) -> relax.io / relax.render;
-energy tables (relax.tables, relax.table1) -> relax.phase / relax.fit -> relax.plots.
+Subpackages, in layers (each imports only the layers below it; ``tests/test_layers.py`` checks):
+
+0. relax.mesh (Mesh, geometry kernels, Defects, remesh, descriptors)
+1. relax.io (meshio, VTU/PVD/JSON, atomic writes), relax.stress (sigma, Phi*, adjoint), shapes (templates)
+2. relax.energy (one module per term, fused kernel, total)
+3. relax.optimize (L-BFGS, the relaxer), relax.tables (energy tables, Table 1)
+4. relax.phase (phase algebra, units, the Delta-gamma fit)
+5. relax.viz (figures, renders, fields)
+6. relax.workflows (one run, the sweep and its report, the main job, Evolver, CLI options)
+
+This module imports none of them.
 """
 __version__ = "0.1.0"

@@ -7,7 +7,7 @@ Examples
     python scripts/delta_gamma.py --table paper --fit data.csv --kappa-kT 1000 --drho 0.25 --json --png fit.png
 
 The CSV has columns R_um, delta_gamma_mN_per_m and optionally sigma_mN_per_m
-(header row optional; see relax/fit.py).
+(header row optional; see relax/phase/fit.py).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Positions are taken from the *sharp* polyhedron of the template's volume
 (R = 1); only their directions from the centre matter, since they are snapped
-to the mesh vertex nearest in direction (:func:`relax.defects.snap_to_vertices`).
+to the mesh vertex nearest in direction (:func:`relax.mesh.defects.snap_to_vertices`).
 
 | template | disclinations | sinks |
 | --- | --- | --- |

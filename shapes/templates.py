@@ -117,7 +117,7 @@ class Template:
     name : str
     mesh : relax.mesh.Mesh
         Closed, outward oriented, volume ``4 pi / 3``, centred.
-    defects : relax.defects.Defects
+    defects : relax.mesh.defects.Defects
     defect_vertices : (k,) int64
         Mesh vertex each defect is snapped to.
     meta : dict

@@ -1,7 +1,7 @@
 """Slow, obvious numpy versions of the geometry kernels, for checking them.
 
 Written loop-by-loop from the textbook formulas (Meyer, Desbrun, Schröder,
-Barr 2003), independently of relax.geometry.
+Barr 2003), independently of relax.mesh.geometry.
 """
 import numpy as np
 

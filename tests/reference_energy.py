@@ -1,7 +1,7 @@
 """Slow, obvious numpy versions of the geometric energy terms, for checking the kernels.
 
 Values are written from the textbook definitions, independently of
-relax.geometry and relax.energy: cotangents from dot and cross products, the
+relax.mesh.geometry and relax.energy: cotangents from dot and cross products, the
 Voronoi part of the mixed area from the circumcentre (the quadrilateral
 vertex / edge midpoint / circumcentre / edge midpoint), and the buoyancy
 integral by the divergence theorem with an edge-midpoint quadrature (exact for

@@ -366,7 +366,7 @@ def test_scaling():
 
 
 # ----------------------------------------------------------------------------
-# consistency with relax.geometry
+# consistency with relax.mesh.geometry
 # ----------------------------------------------------------------------------
 @pytest.mark.parametrize("mesh", list(MESHES))
 def test_values_match_geometry(mesh):

@@ -1,4 +1,4 @@
-"""Surface Evolver reference (relax.evolver): datafile, energy mapping, short runs.
+"""Surface Evolver reference (relax.workflows.evolver): datafile, energy mapping, short runs.
 
 The tests that run ``evolver`` skip when it is not installed (Debian package
 ``evolver-nox``).

@@ -16,7 +16,7 @@ from relax.tables import SHAPES, TERMS, EnergyTable, TableUnavailableError, load
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Table 1 of the paper, typed here independently of relax/data/table1_paper.json.
+# Table 1 of the paper, typed here independently of relax/tables/data/table1_paper.json.
 T1 = {
     "sphere": dict(E_W=25.4, E_H=50.3, E_C=12.6, E_S=0.0028, E_G=4.19),
     "icosahedron": dict(E_W=49.2, E_H=55.9, E_C=12.9, E_S=0.0013, E_G=4.00),

@@ -3,7 +3,7 @@
 The integral over the enclosed polyhedron is exact: a sum over faces of signed
 tetrahedra ``(o, x_0, x_1, x_2)``, each contributing ``tv (z_wall - z_c)`` with
 ``tv`` its signed volume and ``z_c`` the height of its centroid (the
-construction of :func:`relax.geometry._wall_moments`).  The apex ``o`` is any
+construction of :func:`relax.mesh.geometry._wall_moments`).  The apex ``o`` is any
 fixed point (the result does not depend on it); here it is vertex 0 lifted to
 the wall, which keeps the sum free of cancellation when the mesh is far from
 the origin.  Raw value (scales like length^4).

@@ -2,7 +2,7 @@
 
 ``d area_t / d x_k = 1/2 n_t x (x_{k+2} - x_{k+1})`` for corner ``k`` of face
 ``t`` with unit normal ``n_t`` (so ``2 dE_C/dx_i`` is the mean-curvature vector
-``Y_i`` of :mod:`relax.geometry`).  Raw value, not scaled to ``R = 1``.
+``Y_i`` of :mod:`relax.mesh.geometry`).  Raw value, not scaled to ``R = 1``.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Spontaneous-curvature energy ``E_H = 4 sum_i H_i A_i`` and its gradient.
 
-With the mean-curvature vector ``Y_i = 4 A_i H_i n_i`` of :mod:`relax.geometry`
+With the mean-curvature vector ``Y_i = 4 A_i H_i n_i`` of :mod:`relax.mesh.geometry`
 and the unit area-weighted vertex normal ``u_i = N_i / |N_i|``, the signed
 mean curvature is the projection ``H_i = Y_i . u_i / (4 A_i)``, so
 

@@ -102,7 +102,7 @@ def stretching_energy(vertices, faces, defects, defect_vertices, phi=None, solve
     vertices : (n, 3) float64
     faces : (m, 3) int64
         Closed, outward-oriented, genus-0 triangulation.
-    defects : relax.defects.Defects
+    defects : relax.mesh.defects.Defects
     defect_vertices : (k,) int64
         Vertex carrying each defect.
     phi : float, optional

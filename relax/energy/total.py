@@ -110,7 +110,7 @@ def energy_terms(vertices, faces, defects=None, defect_vertices=None, *, convent
     ----------
     vertices : (n, 3) float64
     faces : (m, 3) int64
-    defects : relax.defects.Defects, optional
+    defects : relax.mesh.defects.Defects, optional
         Without defects E_S is not computed (returned as NaN).
     defect_vertices : (k,) int64, optional
         Vertex carrying each defect.

@@ -52,7 +52,7 @@ def volume(vertices, faces):
     Returns
     -------
     float
-        The same number as :func:`relax.geometry.enclosed_volume`, which computes it.
+        The same number as :func:`relax.mesh.geometry.enclosed_volume`, which computes it.
     """
     return enclosed_volume(vertices, faces)
 

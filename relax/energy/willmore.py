@@ -2,7 +2,7 @@
 
 With the mean-curvature vector of Meyer et al. (2003),
 ``Y_i = sum_j (cot a_ij + cot b_ij)(x_i - x_j) = 4 A_i H_i n_i`` and the mixed
-Voronoi area ``A_i`` (conventions of :mod:`relax.geometry`),
+Voronoi area ``A_i`` (conventions of :mod:`relax.mesh.geometry`),
 
     E_W = sum_i |Y_i|^2 / (8 A_i),
 

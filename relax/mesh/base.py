@@ -1,7 +1,7 @@
 """The triangle-mesh model: plain arrays plus a thin frozen dataclass.
 
 A mesh is ``(vertices (n, 3) float64, faces (m, 3) int64)``.  Kernels in
-:mod:`relax.geometry` only ever see those two arrays; :class:`Mesh` coerces
+:mod:`relax.mesh.geometry` only ever see those two arrays; :class:`Mesh` coerces
 dtypes, optionally validates, and caches nothing but derived connectivity.
 
 Validation (:func:`validate_closed_surface`) checks, in this order, that the

@@ -25,13 +25,13 @@ Constraints
   translations and rotation about z with a wall; all six without) are
   projected out of the gradient.
 
-Mesh upkeep (:mod:`relax.remesh`) runs between L-BFGS segments when triangles
+Mesh upkeep (:mod:`relax.mesh.remesh`) runs between L-BFGS segments when triangles
 degrade; the L-BFGS memory is cleared after any change.  Upkeep never adds
 energy: the reported energy is the energy of the mesh returned.
 
 Statuses (:data:`STATUSES`): ``converged``, ``iteration_cap``,
 ``left_family`` (shape descriptors crossed the thresholds of
-:mod:`relax.descriptors`), ``mesh_failure`` (inverted or degenerate
+:mod:`relax.mesh.descriptors`), ``mesh_failure`` (inverted or degenerate
 triangles the upkeep could not repair, or a line search that cannot descend),
 ``unbounded`` (runaway: area beyond ``runaway_area`` times the sphere's, the
 thin-tube escape of SPEC section 5), and ``interrupted`` (stopped by a signal
@@ -526,7 +526,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
                 break
             if options.check_family and left_family(initial["descriptors"], desc):
                 status = "left_family"
-                message = (f"shape left its template family (relax.descriptors.left_family): now {classify_shape(desc)} "
+                message = (f"shape left its template family (relax.mesh.descriptors.left_family): now {classify_shape(desc)} "
                            f"(area ratio {desc['area_ratio']:.3f}, height/width {desc['height_width']:.3f}, "
                            f"asphericity {desc['asphericity']:.3f}, max|H| {desc['max_abs_H']:.2f})")
                 break

@@ -92,7 +92,7 @@ def transition_tensions(table: EnergyTable, R_um: Any, *, Y_mN_per_m: float, H0_
     R_um : array_like of float, > 0
         Droplet radius, µm.
     Y_mN_per_m, H0_inv_nm, kappa_kT, drho_g_per_cm3, temperature_K, g
-        See :mod:`relax.units`.
+        See :mod:`relax.phase.units`.
 
     Returns
     -------

@@ -8,7 +8,7 @@ with ``K`` the Gaussian curvature and ``eta`` the defect charge density.  The
 discretisation is the one that reproduces the authors' numbers:
 
 - ``lap`` is the cotangent Laplacian: with the PSD stiffness matrix ``L`` of
-  :func:`relax.geometry.cotan_laplacian`, ``(L u)_i ~ -A_i (lap u)_i``;
+  :func:`relax.mesh.geometry.cotan_laplacian`, ``(L u)_i ~ -A_i (lap u)_i``;
 - ``A_i`` are the mixed Voronoi areas (Meyer et al. 2003);
 - ``K_i`` is the angle deficit, the *integrated* curvature of vertex ``i``;
 - the charge is integrated per vertex, ``eta_i`` (sum over vertices = charge).
@@ -999,7 +999,7 @@ class StressResult:
 
 def _check_defects(defects, defect_vertices, n):
     if not isinstance(defects, Defects):
-        raise StressError(f"defects must be a relax.defects.Defects, got {type(defects).__name__}")
+        raise StressError(f"defects must be a relax.mesh.defects.Defects, got {type(defects).__name__}")
     dv = np.asarray(defect_vertices)
     if dv.ndim != 1:
         raise StressError(f"defect_vertices must be 1-D, got shape {dv.shape}")
@@ -1049,7 +1049,7 @@ def charge_density(vertices, faces, defects, defect_vertices, areas=None):
         Outward oriented (positive enclosed volume; it sets ``R``).
     defects : Defects
     defect_vertices : (k,) int64
-        Vertex carrying each defect (e.g. from :func:`relax.defects.snap_to_vertices`).
+        Vertex carrying each defect (e.g. from :func:`relax.mesh.defects.snap_to_vertices`).
     areas : (n,) float64, optional
         Mixed Voronoi areas, computed when omitted.
 

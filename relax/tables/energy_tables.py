@@ -40,11 +40,11 @@ Built-in tables
 ---------------
 ``"paper"``
     Table 1 of the paper as printed, from the package data file
-    ``relax/data/table1_paper.json`` (the only copy of those numbers in the
+    ``relax/tables/data/table1_paper.json`` (the only copy of those numbers in the
     project).  Its ℰ_H row follows the paper's (unsigned, 4 Σ|H|A) convention.
 ``"computed"``
     Computed from the project's templates by
-    :func:`relax.table1.compute_table` at a given mesh resolution and ℰ_H
+    :func:`relax.tables.table1.compute_table` at a given mesh resolution and ℰ_H
     convention (``"signed"``, the default, or ``"paper"``).
 """
 from __future__ import annotations
@@ -238,7 +238,7 @@ def table_from_mapping(data: Mapping[str, Any], *, name: str | None = None,
 
 
 def paper_table() -> EnergyTable:
-    """Table 1 of the paper as printed (from ``relax/data/table1_paper.json``)."""
+    """Table 1 of the paper as printed (from ``relax/tables/data/table1_paper.json``)."""
     text = resources.files("relax.tables").joinpath("data", _PAPER_FILE).read_text(encoding="utf-8")
     return table_from_mapping(json.loads(text), source=None)
 
@@ -282,7 +282,7 @@ def load_table(spec: Any = "paper", *, vertices: int | None = None,
     ----------
     spec : {"paper", "computed"} or str or os.PathLike or mapping or EnergyTable
         ``"paper"``: Table 1 as printed.  ``"computed"``: computed from the
-        templates by :func:`relax.table1.compute_table`.  Otherwise a path to a
+        templates by :func:`relax.tables.table1.compute_table`.  Otherwise a path to a
         ``.json`` or ``.toml`` file in the documented format, a mapping in that
         format, or an :class:`EnergyTable` (returned unchanged).
     vertices : int, optional
@@ -300,7 +300,7 @@ def load_table(spec: Any = "paper", *, vertices: int | None = None,
     ValueError
         Unknown name, missing or malformed file, or invalid table contents.
     TableUnavailableError
-        ``"computed"`` requested but :mod:`relax.table1` is not available.
+        ``"computed"`` requested but :mod:`relax.tables.table1` is not available.
     """
     if isinstance(spec, EnergyTable):
         return spec

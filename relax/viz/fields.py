@@ -19,7 +19,7 @@ def surface_fields(vertices, faces, stress=None, defect_vertices=None, defects=N
         Adds ``sigma``, ``sigma2`` and ``eta`` (integrated charge per vertex,
         the smeared defect charge used in the Poisson problem).
     defect_vertices : (k,) int64, optional
-    defects : relax.defects.Defects, optional
+    defects : relax.mesh.defects.Defects, optional
         With both, adds ``defect_charge``: each defect's charge at the
         flux used, on its snapped vertex (0 elsewhere).
 

@@ -192,7 +192,7 @@ def plot_delta_gamma(R_um: Any, delta_gamma: Any, *, fit: Any = None, label: str
     ----------
     R_um, delta_gamma : array_like, shape (n,)
         The model curve (µm, mN/m).
-    fit : relax.fit.FitResult, optional
+    fit : relax.phase.fit.FitResult, optional
         If given, its data (with error bars when σ is known) and a residual
         panel are drawn, and the legend gives the fitted Y and 1/H0.
     label : str

@@ -10,7 +10,7 @@ with ``H = (k1 + k2) / 2`` positive on a sphere with outward normals
 Evolver datafile, runs the ``evolver`` executable (Debian package
 ``evolver-nox``) on it with gradient and Hessian steps at fixed volume, and
 parses the final energy and vertex positions, so that the wall time and the
-minimum can be compared with :func:`relax.minimize.relax_droplet` on the same
+minimum can be compared with :func:`relax.optimize.minimize.relax_droplet` on the same
 mesh.  The triangulation is never refined or remeshed.
 
 Energy mapping
@@ -212,7 +212,7 @@ def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
         raise ValueError(f"enclosed volume {vol0} is not positive: faces must be oriented outward")
     out = [
         "// droplet energy E = 2 int (H - r)^2 dA + (Gamma - 2) r^2 A at fixed volume",
-        f"// written by relax.evolver.write_fe: r = {float(r)!r}, Gamma = {float(gamma)!r}",
+        f"// written by relax.workflows.evolver.write_fe: r = {float(r)!r}, Gamma = {float(gamma)!r}",
         "",
         f"parameter h_zero = {par['h_zero']!r}",
         f"quantity bend energy modulus {par['modulus']!r} method star_perp_sq_mean_curvature global",

@@ -1,4 +1,4 @@
-"""Figures and report.md of a validation sweep (:mod:`relax.sweep`).
+"""Figures and report.md of a validation sweep (:mod:`relax.workflows.sweep`).
 
 - ``phase_relaxed.png``: the fixed-template phase diagram of our own templates
   at the sweep's resolution, under the paper and the signed E_H conventions

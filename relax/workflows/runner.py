@@ -177,7 +177,7 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
 
     Raises
     ------
-    ConfigError, relax.mesh.MeshError, relax.defects.DefectError
+    ConfigError, relax.mesh.MeshError, relax.mesh.defects.DefectError
     """
     out = Path(config.out)
     if out.exists() and not out.is_dir():

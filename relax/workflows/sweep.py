@@ -2,9 +2,9 @@
 
 At every grid point (r, Gamma) and for every template, the sweep records the
 fixed-template energy (the same mesh, unrelaxed), relaxes the template under
-the full energy (:func:`relax.minimize.relax_droplet`) and records the relaxed
+the full energy (:func:`relax.optimize.minimize.relax_droplet`) and records the relaxed
 energy with every term, the status, shape descriptors and the class of the
-relaxed shape (:func:`relax.descriptors.classify_shape`).
+relaxed shape (:func:`relax.mesh.descriptors.classify_shape`).
 
 Output folder
 -------------
