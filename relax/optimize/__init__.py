@@ -3,6 +3,7 @@
 - :mod:`.lbfgs` — a small serialisable (projected) L-BFGS
 - :mod:`.minimize` — the volume-exact objective, the relax loop and its statuses
 """
-from .minimize import STATUSES, DropletObjective, RelaxOptions, RelaxResult, evaluate_terms, relax_droplet
+from .minimize import STATUSES, RelaxOptions, RelaxResult, relax_droplet
+from .objective import DropletObjective, evaluate_terms
 
 __all__ = ["RelaxOptions", "DropletObjective", "RelaxResult", "relax_droplet", "STATUSES", "evaluate_terms"]
