@@ -27,7 +27,7 @@ from relax.mesh import MeshError
 from relax.workflows.runner import ConfigError, RunConfig, load_config_file, run_relaxation
 
 KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "max_iter", "tol",
-        "out", "checkpoint_every", "snapshot_every", "segment")
+        "out", "checkpoint_every", "snapshot_every", "eigenvalues")
 
 
 def build_parser():
@@ -46,9 +46,14 @@ def build_parser():
     phys.add_argument("--pi", type=float, help="Pi = g drho / (kappa H0^4) (default 0)")
     phys.add_argument("--core", type=float, help="defect core size in units of R (default 0.04; 0 = point charges)")
     run = p.add_argument_group("run")
-    run.add_argument("--max-iter", dest="max_iter", type=int, help="iteration cap (default 3000)")
-    run.add_argument("--tol", type=float, help="force-density tolerance, kappa/R^3 (default 1e-4)")
-    run.add_argument("--segment", type=int, help="iterations between mesh checks/upkeep (default 100)")
+    run.add_argument("--max-iter", dest="max_iter", type=int,
+                     help="cap on L-BFGS iterations + Newton steps (default 500)")
+    run.add_argument("--tol", type=float, help="force-density tolerance, kappa/R^3 (default 1e-6)")
+    run.add_argument("--eigenvalues", type=int, help="lowest Hessian eigenvalues computed and reported (default 8)")
+    run.add_argument("--no-escape", action="store_true",
+                     help="end at a saddle (status saddle) instead of stepping off along its mode")
+    run.add_argument("--no-certify", action="store_true",
+                     help="skip the Hessian check at the stationary point (status stationary)")
     run.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, help="default 50 iterations")
     run.add_argument("--snapshot-every", dest="snapshot_every", type=int, help="default 100 iterations")
     run.add_argument("--out", help="output folder (must not hold another run)")
@@ -84,6 +89,10 @@ def main(argv=None):
                     d[k] = getattr(args, k)
             if args.no_render:
                 d["render"] = False
+            if args.no_escape:
+                d["escape"] = False
+            if args.no_certify:
+                d["certify"] = False
             missing = [k for k in ("r", "gamma", "out") if k not in d]
             if missing:
                 raise ConfigError(f"missing required options: {', '.join('--' + m for m in missing)}")
@@ -96,6 +105,13 @@ def main(argv=None):
     print(f"status: {summary['status']} — {summary['message']}")
     print(f"E: {summary['initial']['E']:.6f} -> {f['E']:.6f}   iterations {summary['iterations']}, "
           f"{summary['seconds']:.1f} s, volume error {summary['volume_error']:.1e}")
+    st = summary.get("stability")
+    if st:
+        print(f"lowest Hessian eigenvalues (area metric): {', '.join(f'{x:.4g}' for x in st['eigenvalues'][:6])}; "
+              f"lowest mode l = {st['mode']['l']}; certified: {st['certified']}")
+    for sd in summary.get("saddles", []):
+        print(f"saddle at iteration {sd['iteration']}: E {sd['energy']:.6f}, "
+              f"lambda {sd['lambda']:.4g} (l = {sd['l']}){'' if sd.get('escaped') else ', not escaped'}")
     print(f"family: {summary['family']['initial']} -> {summary['family']['final']}; outputs in {config.out}")
     return 0 if summary["status"] != "interrupted" else 3
 

@@ -72,7 +72,8 @@ def test_icosahedron_relaxes_to_sphere():
     """Must show: r = 0.5, Gamma = 3, Upsilon = Pi = 0 at 2,562 vertices -> E within 0.2 % of 3 pi."""
     t = make_template("icosahedron", n_vertices=2562)
     res = relax_droplet(t.mesh.vertices, t.mesh.faces, None, None, Parameters(0.5, 3.0), RelaxOptions())
-    assert res.status == "converged", res.message
+    assert res.status == "minimum", res.message
+    assert res.gnorm <= 1e-6 and res.nit <= 60 and res.stability["lambda_min"] > 0
     assert abs(res.fun / (3 * np.pi) - 1) < 2e-3
     radii = np.linalg.norm(res.x - res.x.mean(axis=0), axis=1)
     assert np.abs(radii / radii.mean() - 1).max() < 0.01
@@ -116,7 +117,7 @@ def test_sphere_stays_sphere_for_gamma_at_least_two(gamma):
     t = make_template("sphere", n_vertices=642)
     params = Parameters(r=2.0, gamma=gamma)
     res = relax_droplet(t.mesh.vertices, t.mesh.faces, None, None, params, RelaxOptions(max_iter=600))
-    assert res.status == "converged", res.message
+    assert res.status == "minimum", res.message
     radii = np.linalg.norm(res.x - res.x.mean(axis=0), axis=1)
     assert np.abs(radii / radii.mean() - 1).max() < 0.01
     assert res.fun <= res.initial["E"] + 1e-12
@@ -126,7 +127,7 @@ def test_buoyancy_flattens_against_the_wall():
     t = make_template("sphere", n_vertices=642)
     params = Parameters(r=1.0, gamma=3.0, pi=4.0)
     res = relax_droplet(t.mesh.vertices, t.mesh.faces, None, None, params, RelaxOptions(max_iter=1500))
-    assert res.status in ("converged", "iteration_cap"), res.message
+    assert res.status == "minimum", res.message
     z_top = res.x[:, 2].max()
     assert z_top <= t.mesh.vertices[:, 2].max() + 1e-12         # nothing above the wall
     contact = np.sum(res.x[:, 2] > z_top - 1e-9)
@@ -183,7 +184,7 @@ def test_paper_working_point_runs_to_a_documented_status(templates, name):
     t = templates[name]
     res = relax_droplet(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices,
                         Parameters(10.0, 0.33, 4.0, 0.0), RelaxOptions(max_iter=250))
-    assert res.status in STATUSES and res.message
+    assert res.status in STATUSES and res.status not in ("iteration_cap", "stalled") and res.message
     assert res.final["family"] in ("sphere-like", "icosahedral", "platelet", "other")
     assert res.fun < res.initial["E"]
     assert res.volume_error < 1e-10

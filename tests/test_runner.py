@@ -11,8 +11,8 @@ from relax.mesh.defects import DefectError
 from relax.mesh import MeshError
 from relax.workflows.runner import ConfigError, RunConfig, prepare_run, run_relaxation
 
-BASE = dict(shape="icosahedron", vertices=642, r=0.5, gamma=3.0, max_iter=120, segment=40,
-            checkpoint_every=10, snapshot_every=30, render=False)
+BASE = dict(shape="icosahedron", vertices=642, r=0.5, gamma=3.0, max_iter=120,
+            checkpoint_every=2, snapshot_every=4, render=False)
 
 
 def test_run_writes_every_output(tmp_path):
@@ -21,7 +21,12 @@ def test_run_writes_every_output(tmp_path):
     out = tmp_path / "run"
     for name in ("config.json", "summary.json", "final.vtu", "trajectory.pvd"):
         assert (out / name).exists(), name
-    assert summary["status"] in ("converged", "iteration_cap")
+    assert summary["status"] == "minimum", summary["message"]
+    st = summary["stability"]
+    assert st["certified"] and st["metric"] == "area" and st["lambda_min"] > 0 and st["mode"]["l"] == 2
+    assert len(st["eigenvalues"]) == 8 and summary["gradient_norm"] <= 1e-6
+    assert summary["saddles"] == [] and summary["upkeep"]["count"] == 0
+    assert summary["work"]["newton_steps"] >= 1 and summary["work"]["hessian_vector_products"]["eigen"] > 0
     assert summary["volume_error"] < 1e-10
     assert summary["final"]["E"] < summary["initial"]["E"]
     for key in ("E_W", "E_H", "E_C", "E_S", "E_G", "E"):
@@ -39,8 +44,9 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, upsilon):
     base = dict(BASE, upsilon=upsilon, gamma=1.0, r=3.0)
     full = RunConfig(out=str(tmp_path / "full"), **base)
     res_full, _ = run_relaxation(full, handle_signals=False)
+    assert res_full.status == "minimum" and res_full.nit > 4
     part = RunConfig(out=str(tmp_path / "part"), **base)
-    res_part, s_part = run_relaxation(part, stop_after=37, handle_signals=False)
+    res_part, s_part = run_relaxation(part, stop_after=res_full.nit // 2, handle_signals=False)
     assert s_part["status"] == "interrupted"
     assert (tmp_path / "part" / "checkpoint.npz").exists()
     res_resumed, s_resumed = run_relaxation(part, resume=True, handle_signals=False)
@@ -48,6 +54,8 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, upsilon):
     assert res_resumed.status == res_full.status
     assert np.array_equal(res_resumed.x, res_full.x)
     assert s_resumed["final"]["E"] == res_full.fun
+    assert s_resumed["stability"]["eigenvalues"] == res_full.stability["eigenvalues"]
+    assert s_resumed["iterations"] == res_full.nit and s_resumed["work"] == res_full.work
 
 
 def test_sigterm_writes_a_checkpoint(tmp_path):
@@ -58,9 +66,9 @@ def test_sigterm_writes_a_checkpoint(tmp_path):
 
     out = tmp_path / "sig"
     script = os.path.join(os.path.dirname(__file__), "..", "scripts", "relax_shape.py")
-    proc = subprocess.Popen([sys.executable, script, "--shape", "sphere", "--vertices", "642", "--r", "1",
-                             "--gamma", "2.5", "--upsilon", "4", "--max-iter", "100000", "--tol", "1e-12",
-                             "--checkpoint-every", "5", "--out", str(out), "--no-render", "--quiet"],
+    proc = subprocess.Popen([sys.executable, script, "--shape", "icosahedron", "--vertices", "2562", "--r", "10",
+                             "--gamma", "0.33", "--upsilon", "4", "--eigenvalues", "21",
+                             "--checkpoint-every", "1", "--out", str(out), "--no-render", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
     while not (out / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:

@@ -145,7 +145,12 @@ def new_state(fun, x0):
     return LBFGSState(x=x, f=float(f), g=np.asarray(g, dtype=np.float64).copy(), f_history=[float(f)])
 
 
-def _direction(g, s_list, y_list, mask):
+def _direction(g, s_list, y_list, mask, precondition=None):
+    """Two-loop recursion ``-H g``; the initial inverse Hessian is ``γ I`` or ``γ P⁻¹``.
+
+    With ``precondition`` (``q -> P⁻¹ q``), ``H₀ = γ P⁻¹`` and
+    ``γ = sᵀy / yᵀP⁻¹y`` from the newest pair (1 without pairs).
+    """
     q = np.where(mask, -g, 0.0)
     alphas = []
     rhos = []
@@ -155,7 +160,13 @@ def _direction(g, s_list, y_list, mask):
         q -= a * y
         alphas.append(a)
         rhos.append(rho)
-    if s_list:
+    if precondition is not None:
+        q = np.where(mask, precondition(np.where(mask, q, 0.0)), 0.0)
+        if s_list:
+            s, y = s_list[-1], y_list[-1]
+            Py = precondition(np.where(mask, y, 0.0))
+            q *= float(np.dot(s, y)) / float(np.dot(np.where(mask, y, 0.0), Py))
+    elif s_list:
         s, y = s_list[-1], y_list[-1]
         q *= float(np.dot(s, y)) / float(np.dot(y, y))
     for (s, y), a, rho in zip(zip(s_list, y_list), reversed(alphas), reversed(rhos)):
@@ -164,8 +175,12 @@ def _direction(g, s_list, y_list, mask):
     return np.where(mask, q, 0.0)
 
 
-def lbfgs_step(fun, state: LBFGSState, opts: LBFGSOptions, project=None, free_mask=None):
+def lbfgs_step(fun, state: LBFGSState, opts: LBFGSOptions, project=None, free_mask=None, precondition=None):
     """Take one L-BFGS iteration in place.
+
+    ``precondition(q) -> P⁻¹ q`` (optional) is the initial inverse Hessian's
+    shape (see :func:`_direction`); ``project`` and ``free_mask`` as in the
+    module docstring.
 
     Returns
     -------
@@ -174,13 +189,15 @@ def lbfgs_step(fun, state: LBFGSState, opts: LBFGSOptions, project=None, free_ma
     """
     x, f, g = state.x, state.f, state.g
     mask = np.ones_like(x, dtype=bool) if free_mask is None else free_mask(x, g)
-    d = _direction(g, state.s, state.y, mask)
+    d = _direction(g, state.s, state.y, mask, precondition)
     slope = float(np.dot(np.where(mask, g, 0.0), d))
     if not slope < 0:  # memory gave an ascent direction: reset to steepest descent
         state.s.clear()
         state.y.clear()
         d = np.where(mask, -g, 0.0)
-        slope = -float(np.dot(d, d))
+        if precondition is not None:
+            d = np.where(mask, precondition(d), 0.0)
+        slope = float(np.dot(np.where(mask, g, 0.0), d))
         if slope == 0:
             return False
     dmax = float(np.max(np.abs(d)))

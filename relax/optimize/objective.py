@@ -64,7 +64,7 @@ class DropletObjective:
     """
 
     def __init__(self, base, faces, defects, defect_vertices, params: Parameters, volume, z_wall, phi=None,
-                 motion="normal", stress_state=None):
+                 motion="normal", stress_state=None, stress_solver=None):
         if motion not in ("normal", "full"):
             raise ValueError(f"motion must be 'normal' or 'full', got {motion!r}")
         self.motion = motion
@@ -85,7 +85,10 @@ class DropletObjective:
         # (exactly, by preconditioned CG) while the shape changes little; its state is part of a
         # checkpoint so that a resumed run is bit-identical (relax.stress.StressSolver)
         self.stress_solver = None
-        if self.use_stress:
+        self.last_scale = 1.0   # sum of |weighted terms| at the last evaluation (its rounding scale)
+        if self.use_stress and stress_solver is not None:
+            self.stress_solver = stress_solver   # same mesh, new base: keep the solver and its factor
+        elif self.use_stress:
             from ..energy.stretching import LEAF
             from ..stress.poisson import StressSolver
 
@@ -132,14 +135,25 @@ class DropletObjective:
         vals, g, gV = geometric_energies_and_gradients(
             P, self.faces, w["E_W"], w["E_H"], w["E_C"], w["E_G"], z_wall=self.z_wall)
         E = vals[0] * w["E_W"] + vals[1] * w["E_H"] + vals[2] * w["E_C"] + vals[3] * w["E_G"]
+        scale = abs(vals[0] * w["E_W"]) + abs(vals[1] * w["E_H"]) + abs(vals[2] * w["E_C"]) + abs(vals[3] * w["E_G"])
         if self.use_stress:
             from ..energy.stretching import stretching_energy_and_gradient
 
             es, gs = stretching_energy_and_gradient(P, self.faces, self.defects, self.defect_vertices, phi=self.phi,
                                                     solver=self.stress_solver)
             E += w["E_S"] * es
+            scale += abs(w["E_S"] * es)
             g = g + w["E_S"] * gs
+        self.last_scale = float(scale)
         return float(E), g, gV, vals
+
+    def stretching_gradient(self, P):
+        """dE_S/dP (unweighted) at physical positions P, (n, 3) float64, through the objective's solver."""
+        from ..energy.stretching import stretching_energy_and_gradient
+
+        _, gs = stretching_energy_and_gradient(P, self.faces, self.defects, self.defect_vertices, phi=self.phi,
+                                               solver=self.stress_solver)
+        return gs
 
     def rigid_basis(self, X):
         """Rigid motions that leave E unchanged, as columns (3n, k) (not orthonormalised)."""

@@ -37,6 +37,7 @@ import numpy as np
 from ..mesh import geometry as geo
 from ..mesh.defects import Defects, read_defects, snap_to_vertices
 from ..energy.total import Parameters, normalise_to_unit_radius
+from ..io.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ..io.meshio_io import atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
 
@@ -69,11 +70,12 @@ class RunConfig:
     mesh: str | None = None
     defects: str | None = None
     core: float = 0.04
-    max_iter: int = 3000
-    tol: float = 1e-4
-    ftol: float = 1e-11
-    segment: int = 100
+    max_iter: int = 500
+    tol: float = 1e-6
     upkeep: bool = True
+    certify: bool = True
+    escape: bool = True
+    eigenvalues: int = 8
     checkpoint_every: int = 50
     snapshot_every: int = 100
     progress_seconds: float = 5.0
@@ -86,18 +88,21 @@ class RunConfig:
             raise ConfigError(f"unknown template shape {self.shape!r}; choose one of {SHAPE_NAMES}")
         if self.defects is not None and self.mesh is None:
             raise ConfigError("defects (a file) goes with mesh")
-        for k in ("r", "gamma", "upsilon", "pi", "core", "tol", "ftol", "progress_seconds"):
+        for k in ("r", "gamma", "upsilon", "pi", "core", "tol", "progress_seconds"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 raise ConfigError(f"{k} must be a finite number, got {v!r}")
-        for k in ("vertices", "max_iter", "segment", "checkpoint_every", "snapshot_every"):
+        for k in ("vertices", "max_iter", "checkpoint_every", "snapshot_every", "eigenvalues"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ConfigError(f"{k} must be a positive integer, got {v!r}")
         if self.core < 0:
             raise ConfigError(f"core must be >= 0 (units of R), got {self.core}")
-        if self.tol <= 0 or self.ftol <= 0:
-            raise ConfigError("tol and ftol must be > 0")
+        if self.tol <= 0:
+            raise ConfigError(f"tol must be > 0, got {self.tol}")
+        for k in ("upkeep", "certify", "escape", "render"):
+            if not isinstance(getattr(self, k), bool):
+                raise ConfigError(f"{k} must be true or false, got {getattr(self, k)!r}")
         try:
             Parameters(self.r, self.gamma, self.upsilon, self.pi)
         except ValueError as exc:
@@ -108,8 +113,8 @@ class RunConfig:
         return Parameters(self.r, self.gamma, self.upsilon, self.pi)
 
     def options(self) -> RelaxOptions:
-        return RelaxOptions(max_iter=self.max_iter, gtol=self.tol, ftol=self.ftol, segment=self.segment,
-                            upkeep=self.upkeep)
+        return RelaxOptions(max_iter=self.max_iter, gtol=self.tol, upkeep=self.upkeep, certify=self.certify,
+                            escape=self.escape, eigenvalues=self.eigenvalues)
 
     def as_dict(self):
         return asdict(self)
@@ -119,7 +124,10 @@ class RunConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ConfigError(f"unknown configuration keys: {unknown}")
+            gone = sorted(set(unknown) & {"ftol", "segment"})
+            hint = (f" ({', '.join(gone)}: removed in 0.2 — the relaxer now ends at a certified minimum, "
+                    f"see README)" if gone else "")
+            raise ConfigError(f"unknown configuration keys: {unknown}{hint}")
         return cls(**d)
 
 
@@ -221,45 +229,11 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
 
 
 # ---------------------------------------------------------------------------
-def _save_checkpoint(path: Path, st: dict, fingerprint: str):
-    arrays = {"base": st["base"], "faces": st["faces"]}
-    if st["defect_vertices"] is not None:
-        arrays["defect_vertices"] = st["defect_vertices"]
-    for k, a in st["lbfgs"].items():
-        arrays["lbfgs_" + k] = a
-    for k, a in (st.get("stretching") or {}).items():
-        arrays["stretch_" + k] = np.asarray(a)
-    small = {k: st[k] for k in ("V0", "z_wall", "edge0", "area0", "initial", "upkeep", "history", "nit", "nfev",
-                                "seg_start", "seconds")}
-    small["fingerprint"] = fingerprint
-    arrays["meta_json"] = np.frombuffer(to_json(small, indent=None).encode(), dtype=np.uint8)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".checkpoint-", suffix=".npz")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _load_checkpoint(path: Path, fingerprint: str):
-    with np.load(path) as z:
-        small = json.loads(bytes(z["meta_json"]).decode())
-        if small.get("fingerprint") != fingerprint:
-            raise ConfigError(f"checkpoint {path} is from a different mesh or parameters; refusing to resume")
-        st = dict(small)
-        st["base"] = z["base"]
-        st["faces"] = z["faces"]
-        st["defect_vertices"] = z["defect_vertices"] if "defect_vertices" in z.files else None
-        st["lbfgs"] = {k[6:]: z[k] for k in z.files if k.startswith("lbfgs_")}
-        stretch = {k[8:]: z[k] for k in z.files if k.startswith("stretch_")}
-        st["stretching"] = stretch or None
-    return st
+    try:
+        return load_checkpoint(path, fingerprint)
+    except CheckpointError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _summary(prep: Prepared, res, extra=None):
@@ -268,7 +242,8 @@ def _summary(prep: Prepared, res, extra=None):
     s = {
         "parameters": {k: getattr(cfg, k) for k in ("r", "gamma", "upsilon", "pi", "core")},
         "units": "lengths in R = (3V/4 pi)^(1/3) (the droplet is scaled to R = 1); energies in kappa; "
-                 "E_H signed; force density in kappa / R^3",
+                 "E_H signed; force density (gradient_norm) in kappa / R^3, the normal force per area after "
+                 "pressure, net force and torque are removed; Hessian eigenvalues in kappa / R^4 (area metric)",
         "source": prep.meta,
         "config": cfg.as_dict(),
         "status": res.status,
@@ -282,7 +257,10 @@ def _summary(prep: Prepared, res, extra=None):
         "iterations": res.nit,
         "evaluations": res.nfev,
         "seconds": res.seconds,
+        "stability": res.stability,
+        "saddles": res.saddles,
         "upkeep": res.upkeep,
+        "work": res.work,
         "descriptors": {"initial": res.initial["descriptors"], "final": res.final["descriptors"]},
         "family": {"initial": res.initial["family"], "final": res.final["family"]},
         "vertices": {"initial": int(len(prep.vertices)), "final": int(len(res.x))},
@@ -339,7 +317,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     if resume:
         if ck.exists():
             state = _load_checkpoint(ck, prep.fingerprint)
-            log.info("resuming %s at iteration %d", out, state["nit"])
+            log.info("resuming %s at iteration %d", out, state["meta"]["nit"])
         else:
             log.info("%s already finished; recomputing its summary from scratch is not needed", out)
             return None, json.loads((out / "summary.json").read_text())
@@ -398,7 +376,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             pvd_entries.append((it, name))
             write_pvd(pvd_path, pvd_entries)
         if want_stop or (it > 0 and it % config.checkpoint_every == 0):
-            _save_checkpoint(ck, info["checkpoint"](), prep.fingerprint)
+            save_checkpoint(ck, info["checkpoint"](), prep.fingerprint)
         return want_stop
 
     try:

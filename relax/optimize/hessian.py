@@ -1,0 +1,198 @@
+"""Second derivatives of the droplet energy with respect to normal displacements.
+
+Two routes, checked against each other in the tests:
+
+- :func:`hessian_vector_fd` — ``H v`` of the whole objective ``F(u)`` (every
+  term, the exact-volume map, the wall's fixed height) by central differences
+  of its analytic gradient, ``(g(u + εv) − g(u − εv)) / 2ε``.  Exact to
+  O(ε²) and general; it costs two gradient evaluations.
+- :func:`assemble_geometric_hessian` — the sparse Hessian of the *local*
+  Lagrangian ``E_W − r E_H + Γ r² E_C + Π r⁴ E_G − p V`` (p the pressure,
+  the volume multiplier), assembled column by column by central differences
+  of the fused gradient kernel with a distance-4 colouring of the vertex
+  graph: the gradient at a vertex depends on its 2-ring only, so columns whose
+  vertices are more than four edges apart never share a row and can be
+  perturbed together.  About 35 colours on these meshes, whatever their size:
+  70 kernel calls give the whole matrix.  At a stationary point, restricted
+  to the constraint space S (:mod:`relax.optimize.metric`), it *is* the
+  Hessian of the volume-constrained energy (the Hessian of the exact-volume
+  objective there equals the Lagrangian Hessian on the constraint's tangent
+  space).  Stretching (a global Poisson problem) is not local; its part is
+  added matrix-free (:class:`HessianOperator`).
+
+All displacements are along fixed unit normals ``n`` (the base mesh's).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from ..energy.fused import geometric_energies_and_gradients
+
+__all__ = ["hessian_vector_fd", "hessian_colouring", "assemble_geometric_hessian", "HessianOperator",
+           "FD_STEP"]
+
+#: central-difference step, as a fraction of the mean edge length per unit of max|v|
+FD_STEP = 1e-6
+
+
+def _fd_scale(v, edge):
+    vmax = float(np.max(np.abs(v)))
+    return 0.0 if vmax == 0 else FD_STEP * edge / vmax
+
+
+def hessian_vector_fd(fun, u, v, edge):
+    """``H v`` of ``fun(u) -> (f, g)`` by central differences of the gradient.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(u) -> (f, g)`` on flat arrays.
+    u, v : (N,) float64
+    edge : float
+        Length scale of the variables (the mean edge length): the step is
+        ``FD_STEP * edge`` for the largest component of ``v``.
+
+    Returns
+    -------
+    (N,) float64
+    """
+    s = _fd_scale(v, edge)
+    if s == 0.0:
+        return np.zeros_like(v)
+    gp = fun(u + s * v)[1]
+    gm = fun(u - s * v)[1]
+    return (gp - gm) / (2.0 * s)
+
+
+@njit(cache=True)
+def _greedy_colour(indptr, indices, order):
+    n = len(order)
+    colour = -np.ones(n, np.int64)
+    mark = -np.ones(n + 1, np.int64)
+    for t in range(n):
+        i = order[t]
+        for k in range(indptr[i], indptr[i + 1]):
+            c = colour[indices[k]]
+            if c >= 0:
+                mark[c] = i
+        c = 0
+        while mark[c] == i:
+            c += 1
+        colour[i] = c
+    return colour
+
+
+def hessian_colouring(faces, n):
+    """2-ring sparsity pattern of the local Hessian and a colouring of its columns.
+
+    Returns
+    -------
+    pattern : (n, n) csr_matrix
+        Nonzero where two vertices are at most two edges apart.
+    colour : (n,) int64
+        Colours such that two vertices of one colour are more than four edges apart.
+    """
+    f = np.asarray(faces, np.int64)
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0], np.arange(n)])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2], np.arange(n)])
+    A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    A.data[:] = 1.0
+    A2 = (A @ A).tocsr()
+    A2.data[:] = 1.0
+    A2.sort_indices()
+    A4 = (A2 @ A2).tocsr()
+    A4.sort_indices()
+    order = np.argsort(-np.diff(A4.indptr), kind="stable").astype(np.int64)
+    colour = _greedy_colour(A4.indptr.astype(np.int64), A4.indices.astype(np.int64), order)
+    return A2, colour
+
+
+def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None):
+    """Sparse Hessian of the local Lagrangian ``Σ w_k E_k − p V`` in normal displacements.
+
+    Parameters
+    ----------
+    X : (n, 3) float64
+        Positions where the Hessian is taken.
+    faces : (m, 3) int64
+    normals : (n, 3) float64
+        Unit directions of the displacements.
+    weights : (4,) float
+        Weights of E_W, E_H (signed), E_C, E_G.
+    pressure : float
+        The volume multiplier p.
+    pattern, colour : from :func:`hessian_colouring`
+    z_wall : float, optional
+        Fixed wall height for E_G (None: the highest vertex).
+    edge : float, optional
+        Length scale of the central differences (default the mean edge length).
+
+    Returns
+    -------
+    H : (n, n) csr_matrix, symmetric
+    calls : int
+        Kernel calls used (two per colour).
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    n = len(X)
+    if edge is None:
+        edge = float(np.mean(np.linalg.norm(X[f[:, 0]] - X[f[:, 1]], axis=1)))
+    eps = FD_STEP * edge
+    nc = int(colour.max()) + 1
+    D = np.empty((n, nc))
+    w = [float(x) for x in weights]
+    dX = np.empty((n, 3))
+    for c in range(nc):
+        sel = (colour == c)[:, None]
+        np.multiply(normals, np.where(sel, eps, 0.0), out=dX)
+        _, gp, gvp = geometric_energies_and_gradients(X + dX, f, *w, z_wall=z_wall)
+        lp = np.einsum("ij,ij->i", gp - pressure * gvp, normals)
+        _, gm, gvm = geometric_energies_and_gradients(X - dX, f, *w, z_wall=z_wall)
+        lm = np.einsum("ij,ij->i", gm - pressure * gvm, normals)
+        D[:, c] = (lp - lm) / (2.0 * eps)
+    rows = np.repeat(np.arange(n), np.diff(pattern.indptr))
+    cols = pattern.indices
+    H = sp.csr_matrix((D[rows, colour[cols]], (rows, cols)), shape=(n, n))
+    return (0.5 * (H + H.T)).tocsr(), 2 * nc
+
+
+class HessianOperator:
+    """``H v`` of the volume-constrained energy at one point, for blocks of vectors.
+
+    ``H = H_local + w_S H_S``: the assembled sparse geometric Lagrangian
+    Hessian, plus (with stretching) the stretching energy's Hessian applied
+    matrix-free by central differences of its analytic gradient along the
+    normals.
+
+    Parameters
+    ----------
+    H_local : (n, n) sparse
+    stretching_gradient : callable or None
+        ``u -> (n,)``: the weighted stretching gradient along the normals at
+        displacement ``u`` from the point (None without stretching).
+    edge : float
+        Length scale of the central differences.
+    """
+
+    def __init__(self, H_local, stretching_gradient=None, edge=1.0):
+        self.H = H_local.tocsr()
+        self.grad_s = stretching_gradient
+        self.edge = float(edge)
+        self.n_products = 0
+
+    def __call__(self, V):
+        V = np.asarray(V, dtype=np.float64)
+        one = V.ndim == 1
+        V2 = V[:, None] if one else V
+        out = np.asarray(self.H @ V2)
+        if self.grad_s is not None:
+            for j in range(V2.shape[1]):
+                v = V2[:, j]
+                s = _fd_scale(v, self.edge)
+                if s > 0:
+                    out[:, j] += (self.grad_s(s * v) - self.grad_s(-s * v)) / (2.0 * s)
+        self.n_products += V2.shape[1]
+        return out[:, 0] if one else out

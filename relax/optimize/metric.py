@@ -1,0 +1,233 @@
+"""The H² metric of normal displacements: preconditioner, constraints, projections.
+
+The relaxer's variables are normal displacements ``u`` (one per vertex) of a
+base mesh.  Bending dominates the stiffness at short wavelengths and grows
+like h⁻⁴; its natural metric is the bi-Laplacian (H²).  With ``L`` the
+cotangent stiffness matrix, ``M`` the mixed Voronoi vertex areas and ``τ₊``
+the positive part of the effective tension ``Γ r² − 4 r`` (the sphere's
+spectrum, SPEC section 6, is ``(l−1)(l+2)[l(l+1) − 4r + Γr²]``), the metric is
+
+    P = (L + α₁ M) M⁻¹ (L + α₂ M) = L M⁻¹ L + (α₁ + α₂) L + α₁ α₂ M,
+
+with ``α₁ + α₂ = max(τ₊, 2√c)`` and ``α₁ α₂ = c``: two sparse
+SPD factorisations, each of a screened Laplacian.  ``P⁻¹ = (L + α₂M)⁻¹ M (L +
+α₁M)⁻¹`` (the two factors commute).  ``c = 1/R²``, plus ``Υ r²`` with stretching: on
+the sphere the stretching Hessian is nearly ``Υ r² M`` at every degree (at r 10, Γ 0.33, Υ 4
+it lifts λ_2 from −4 to +378 and λ_3 from 50 to 446), a zeroth-order term.  On the relaxed sphere at r 0.5, Γ 3 the
+condition number of ``P⁻¹ H`` is about 2.3 at every resolution, which is what
+makes the iteration counts independent of the mesh.
+
+Constraints.  Steps, Newton solves and the stability eigenproblem live in
+
+    S = { v : Yᵀ M v = 0 },
+
+the M-orthogonal complement of the volume change (``a / M`` with ``a = ∂V/∂u``:
+the linearised volume constraint) and of the rigid motions' normal parts
+(translations ``n · e``; rotations ``n · (e × (x − c))`` where they are not
+negligible — on a near-sphere they are, and are dropped).  With a wall, the
+vertices held on it are excluded (``free``) and only x, y translations and the
+rotation about z remain.
+
+- :meth:`BendingMetric.proj` — M-orthogonal projection of a displacement on S;
+- :meth:`BendingMetric.projT` — its transpose, for forces (removes the
+  pressure and the net force and torque from a gradient);
+- :meth:`BendingMetric.solve` — ``P_S⁻¹ g``: the inverse of ``P`` restricted to
+  S (the P-orthogonal projection, not the M-orthogonal one: only this keeps
+  ``gᵀ P_S⁻¹ g = dᵀ P d`` and so the preconditioned step's scale right).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+from ..energy.volume import volume_and_gradient
+from ..mesh import geometry as geo
+from ..mesh.base import unique_edges
+
+__all__ = ["BendingMetric", "constraint_basis", "SPDFactor"]
+
+#: a rotation whose normal part has less than this fraction of the rigid rotation's M-norm is dropped
+ROTATION_CUTOFF = 1e-2
+
+
+class SPDFactor:
+    """Sparse factorisation of a symmetric positive definite matrix on a mesh graph.
+
+    Nested-dissection order of the vertex graph (:func:`relax.stress.nested_dissection_order`)
+    and a SuperLU factorisation without pivoting in that order.
+
+    Parameters
+    ----------
+    A : (n, n) sparse, SPD
+    order : (n,) int64
+        Elimination order.
+    """
+
+    def __init__(self, A, order):
+        self.order = np.asarray(order, np.int64)
+        Ap = sp.csc_matrix(A)[self.order][:, self.order].tocsc()
+        self.lu = spl.splu(Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                           options=dict(SymmetricMode=True, Equil=False))
+        self.n = A.shape[0]
+
+    def solve(self, b):
+        """``A⁻¹ b`` for (n,) or (n, r) ``b``."""
+        out = np.empty_like(b, dtype=np.float64)
+        out[self.order] = self.lu.solve(np.ascontiguousarray(b[self.order], dtype=np.float64))
+        return out
+
+
+def _graph_order(vertices, faces, keep=None):
+    from ..stress import nested_dissection_order
+
+    edges = unique_edges(faces)[0]
+    if keep is None:
+        return nested_dissection_order(vertices, edges, leaf=64)
+    idx = -np.ones(len(vertices), np.int64)
+    idx[keep] = np.arange(int(keep.sum()))
+    e = idx[edges]
+    e = e[(e[:, 0] >= 0) & (e[:, 1] >= 0)]
+    return nested_dissection_order(vertices[keep], e, leaf=64)
+
+
+def constraint_basis(vertices, faces, normals, areas, free, wall, volume=True):
+    """M-orthonormal columns spanning the constrained directions of normal displacements.
+
+    Parameters
+    ----------
+    vertices, normals : (n, 3) float64
+        Positions and the unit normals the displacements are measured along.
+    faces : (m, 3) int64
+    areas : (n,) float64
+        Vertex areas M.
+    free : (n,) bool
+        Vertices that may move (False: held on the wall).
+    wall : bool
+        With a wall only x, y translations and the rotation about z are rigid motions.
+    volume : bool
+        Include the linearised volume change.
+
+    Returns
+    -------
+    Y : (n, k) float64
+        ``Yᵀ M Y = I``; zero on held vertices.
+    dropped : int
+        Rotations dropped because their normal part is negligible (near-spheres).
+    """
+    M = areas
+    X = vertices
+    c = X[free].mean(axis=0) if free.any() else X.mean(axis=0)
+    cols, refs = [], []
+    if volume:
+        _, gV = volume_and_gradient(X, faces)
+        a = np.einsum("ij,ij->i", gV, normals)
+        cols.append(a / M)
+        refs.append(None)
+    trans = (0, 1) if wall else (0, 1, 2)
+    rots = (2,) if wall else (0, 1, 2)
+    eye = np.eye(3)
+    for k in trans:
+        cols.append(normals @ eye[k])
+        refs.append(None)
+    for k in rots:
+        rv = np.cross(eye[k], X - c)
+        cols.append(np.einsum("ij,ij->i", normals, rv))
+        refs.append(np.sqrt(np.sum(M[free] * np.einsum("ij,ij->i", rv[free], rv[free]))))
+    Y = np.stack(cols, axis=1)
+    Y[~free] = 0.0
+    nrm = np.sqrt(np.einsum("ij,ij->j", Y, M[:, None] * Y))
+    keep = np.array([nrm[j] > 0 if refs[j] is None else nrm[j] > ROTATION_CUTOFF * refs[j]
+                     for j in range(len(cols))])
+    Y = Y[:, keep]
+    for _ in range(2):   # two Cholesky passes: orthonormal to rounding
+        G = Y.T @ (M[:, None] * Y)
+        Lc = np.linalg.cholesky(0.5 * (G + G.T))
+        Y = np.linalg.solve(Lc, Y.T).T
+    return Y, int((~keep).sum())
+
+
+class BendingMetric:
+    """``P = (L + α₁M) M⁻¹ (L + α₂M)`` on the free vertices, with the constraint projections.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+        The base positions (the metric is built there).
+    faces : (m, 3) int64
+    normals : (n, 3) float64
+        Unit normals of the displacements.
+    params : relax.energy.total.Parameters
+    free : (n,) bool, optional
+        Vertices that may move (default all).
+    wall : bool
+    volume : bool
+        Constrain the linearised volume (default True).
+    order : (n_free,) int64, optional
+        Elimination order to reuse (else nested dissection of the free graph).
+    stretching : bool
+        The energy has a stretching term (adds ``Υ r²`` to ``c``).
+    """
+
+    def __init__(self, vertices, faces, normals, params, free=None, wall=False, volume=True, order=None,
+                 stretching=False):
+        X = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        n = len(X)
+        self.n = n
+        self.free = np.ones(n, bool) if free is None else np.asarray(free, bool).copy()
+        self.M = geo.mixed_voronoi_areas(X, f)
+        r, gamma = params.r, params.gamma
+        c = 1.0 + (params.upsilon * r * r if stretching else 0.0)
+        tau = max(gamma * r * r - 4.0 * r, 2.0 * np.sqrt(c))
+        disc = max(tau * tau - 4.0 * c, 0.0)
+        self.alphas = (0.5 * (tau + np.sqrt(disc)), 0.5 * (tau - np.sqrt(disc)))
+        L = geo.cotan_laplacian(X, f)
+        fr = self.free
+        Lf = L[fr][:, fr]
+        Mf = sp.diags(self.M[fr])
+        self.order = _graph_order(X, f, fr if not fr.all() else None) if order is None else order
+        self._f1 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
+        same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
+        self._f2 = self._f1 if same else SPDFactor((Lf + self.alphas[1] * Mf).tocsc(), self.order)
+        self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
+        self.MY = self.M[:, None] * self.Y
+        self._PC = self.solve_unconstrained(self.MY)
+        self._CPC = self.MY.T @ self._PC
+
+    # -- P^-1 ------------------------------------------------------------------
+    def solve_unconstrained(self, g):
+        """``P⁻¹ g`` on the free vertices (zero on held ones), (n,) or (n, r)."""
+        fr = self.free
+        out = np.zeros(g.shape)
+        gf = g[fr]
+        Mf = self.M[fr] if g.ndim == 1 else self.M[fr][:, None]
+        out[fr] = self._f2.solve(Mf * self._f1.solve(gf))
+        return out
+
+    def solve(self, g):
+        """``P_S⁻¹ g``: the inverse of P restricted to S (the output is in S)."""
+        w = self.solve_unconstrained(g)
+        if self.Y.shape[1] == 0:
+            return w
+        mu = np.linalg.solve(self._CPC, self.MY.T @ w)
+        return w - self._PC @ mu
+
+    # -- projections -----------------------------------------------------------
+    def _mask(self, x):
+        fr = self.free if x.ndim == 1 else self.free[:, None]
+        return np.where(fr, x, 0.0)
+
+    def proj(self, x):
+        """M-orthogonal projection of displacements onto S."""
+        x = self._mask(x)
+        return x - self.Y @ (self.MY.T @ x)
+
+    def projT(self, g):
+        """Transpose of :meth:`proj`, for forces: removes pressure, net force and torque."""
+        g = self._mask(g)
+        return g - self.MY @ (self.Y.T @ g)
+
+    def norm(self, x):
+        """M-norm ``sqrt(xᵀ M x)``."""
+        return float(np.sqrt(np.dot(x, self.M * x)))

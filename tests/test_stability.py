@@ -1,0 +1,276 @@
+"""Certified minima: Hessian–vector products, the H² metric, the sphere's spectrum, saddles and escapes.
+
+References: SPEC section 6 (the sphere's spectrum ``λ_l = (l−1)(l+2)[l(l+1) − 4r + Γr²]``, each
+(2l+1)-fold, in the area metric), central differences of the analytic gradient, dense
+eigendecompositions (an independent solver), and second-order mesh convergence (Richardson).
+"""
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from relax.energy.total import Parameters
+from relax.mesh import geometry as geo
+from relax.optimize import RelaxOptions, relax_droplet
+from relax.optimize import minimize as mz
+from relax.optimize.hessian import assemble_geometric_hessian, hessian_colouring, hessian_vector_fd
+from relax.optimize.metric import BendingMetric
+from relax.optimize.objective import DropletObjective
+from relax.optimize.stability import harmonic_degrees, lowest_eigenpairs
+from shapes.templates import make_template
+
+V0 = 4 * np.pi / 3
+
+
+def sphere_lambda(l, r, gamma):
+    return (l - 1) * (l + 2) * (l * (l + 1) - 4 * r + gamma * r * r)
+
+
+def relaxed(name, n, params, **opts):
+    t = make_template(name, n_vertices=n)
+    stretch = params.upsilon > 0
+    return relax_droplet(t.mesh.vertices, t.mesh.faces, t.defects if stretch else None,
+                         t.defect_vertices if stretch else None, params, RelaxOptions(**opts))
+
+
+def cluster_means(lam, degrees):
+    """Mean eigenvalue and multiplicity of each harmonic degree among the computed eigenvalues."""
+    out = {}
+    for l in sorted(set(degrees)):
+        sel = [x for x, d in zip(lam, degrees) if d == l]
+        out[l] = (float(np.mean(sel)), len(sel))
+    return out
+
+
+# --------------------------------------------------------------------------- Hessian–vector products
+def _objective(name, upsilon, pi, seed=3):
+    t = make_template(name, n_vertices=642)
+    rng = np.random.default_rng(seed)
+    v = t.mesh.vertices + 0.002 * rng.standard_normal(t.mesh.vertices.shape)
+    params = Parameters(r=2.0, gamma=1.2, upsilon=upsilon, pi=pi)
+    obj = DropletObjective(v, t.mesh.faces, t.defects if upsilon else None, t.defect_vertices if upsilon else None,
+                           params, V0, v[:, 2].max() + 0.05)
+    edge = float(np.mean(np.linalg.norm(v[t.mesh.faces[:, 0]] - v[t.mesh.faces[:, 1]], axis=1)))
+    return obj, edge, rng
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+@pytest.mark.parametrize("upsilon, pi", [(0.0, 0.0), (4.0, 0.0), (0.0, 0.5)], ids=["bending", "stretching", "wall"])
+def test_hessian_vector_product_is_symmetric_and_matches_second_differences(name, upsilon, pi):
+    obj, edge, rng = _objective(name, upsilon, pi)
+    u = 0.001 * rng.standard_normal(len(obj.base))
+    v, w = rng.standard_normal(len(u)), rng.standard_normal(len(u))
+    Hv = hessian_vector_fd(obj, u, v, edge)
+    Hw = hessian_vector_fd(obj, u, w, edge)
+    assert abs(w @ Hv - v @ Hw) <= 1e-6 * max(abs(w @ Hv), abs(v @ Hw))
+    # against the second difference of the energy itself along v (no gradient involved); the mixed
+    # Voronoi areas switch formula when a triangle turns obtuse, so the energy is only piecewise smooth:
+    # the difference must stay inside one piece (on the perturbed platelet a switch lies within 1e-4 edge)
+    h = 1e-5 * edge / np.abs(v).max()
+    d2 = (obj(u + h * v)[0] - 2 * obj(u)[0] + obj(u - h * v)[0]) / h**2
+    assert abs(v @ Hv - d2) <= 1e-4 * abs(d2)
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_assembled_local_hessian_matches_gradient_differences(name):
+    """The coloured sparse assembly equals central differences of the local Lagrangian's gradient."""
+    from relax.energy.fused import geometric_energies_and_gradients
+
+    t = make_template(name, n_vertices=642)
+    X, F = t.mesh.vertices, t.mesh.faces
+    N = geo.vertex_normals(X, F)
+    weights, p = (1.0, -2.0, 1.2 * 4.0, 0.0), 0.7
+    pattern, colour = hessian_colouring(F, len(X))
+    assert colour.max() + 1 < 60      # bounded by the 4-ring size, whatever the mesh size
+    H, calls = assemble_geometric_hessian(X, F, N, weights, p, pattern, colour)
+    rng = np.random.default_rng(1)
+
+    def gl(u):
+        _, g, gV = geometric_energies_and_gradients(X + u[:, None] * N, F, *weights)
+        return np.einsum("ij,ij->i", g - p * gV, N)
+
+    for _ in range(2):
+        v = rng.standard_normal(len(X))
+        e = 1e-6
+        fd = (gl(e * v) - gl(-e * v)) / (2 * e)
+        assert np.abs(H @ v - fd).max() <= 1e-6 * np.abs(fd).max()
+    assert abs(H - H.T).max() == 0
+
+
+# --------------------------------------------------------------------------- the metric
+def test_metric_inverse_lives_in_the_constraint_space_and_is_symmetric():
+    t = make_template("icosahedron", n_vertices=642)
+    X, F = t.mesh.vertices, t.mesh.faces
+    N = geo.vertex_normals(X, F)
+    m = BendingMetric(X, F, N, Parameters(0.5, 3.0))
+    rng = np.random.default_rng(0)
+    g, h = rng.standard_normal(len(X)), rng.standard_normal(len(X))
+    d = m.solve(g)
+    assert np.abs(m.MY.T @ d).max() < 1e-12 * np.abs(d).max()            # in S
+    assert abs(h @ m.solve(g) - g @ m.solve(h)) < 1e-10 * abs(h @ m.solve(g))
+    assert g @ m.solve(g) > 0
+    np.testing.assert_allclose(m.proj(m.proj(d)), m.proj(d), atol=1e-14)
+    assert m.Y.shape[1] == 7    # volume + 3 translations + 3 rotations (a faceted shape keeps them)
+
+
+def test_metric_conditions_the_sphere_hessian_independently_of_resolution():
+    """cond(P_S⁻¹ H) on S, dense, on relaxed geodesic spheres of 362 and 1,442 vertices at r 0.5, Γ 3.
+
+    The metric's whole point: the condition number (about 2.3) does not grow when h halves,
+    while that of the area metric (H against M) grows like h⁻⁴.
+    """
+    from relax.energy.total import normalise_to_unit_radius
+    from shapes.polyhedra import geodesic_sphere
+
+    p = Parameters(0.5, 3.0)
+    conds, conds_M = [], []
+    for freq in (6, 12):
+        v, F = geodesic_sphere(freq)
+        v, _ = normalise_to_unit_radius(v, F)
+        res = relax_droplet(v, F, None, None, p, RelaxOptions(certify=False))
+        P = res.x
+        obj = DropletObjective(P, F, None, None, p, V0, None)
+        m = BendingMetric(P, F, obj.normals, p)
+        edge = float(np.mean(np.linalg.norm(P[F[:, 0]] - P[F[:, 1]], axis=1)))
+        u0 = obj.initial_u()
+        H = np.column_stack([hessian_vector_fd(obj, u0, e, edge) for e in np.eye(len(P))])
+        H = 0.5 * (H + H.T)
+        Z = sla.null_space(m.MY.T)
+        Pinv = np.column_stack([m.solve(e) for e in np.eye(len(P))])
+        Pz = sla.inv(Z.T @ Pinv @ Z)       # P restricted to S
+        Hz = Z.T @ H @ Z
+        w = sla.eigvalsh(Hz, 0.5 * (Pz + Pz.T))
+        conds.append(w.max() / w.min())
+        wm = sla.eigvalsh(Hz, Z.T @ (m.M[:, None] * Z))
+        conds_M.append(wm.max() / wm.min())
+    assert max(conds) < 3.0 and abs(conds[1] / conds[0] - 1) < 0.1, conds
+    assert conds_M[1] / conds_M[0] > 8, conds_M      # without it: grows like h^-4 (x16 here)
+
+
+# --------------------------------------------------------------------------- eigenpairs
+def test_lobpcg_matches_a_dense_generalized_eigendecomposition():
+    res = relaxed("sphere", 642, Parameters(0.5, 3.0), certify=False)
+    P, F = res.x, res.faces
+    obj = DropletObjective(P, F, None, None, Parameters(0.5, 3.0), V0, None)
+    m = BendingMetric(P, F, obj.normals, Parameters(0.5, 3.0))
+    edge = float(np.mean(np.linalg.norm(P[F[:, 0]] - P[F[:, 1]], axis=1)))
+    u0 = obj.initial_u()
+    H = np.column_stack([hessian_vector_fd(obj, u0, e, edge) for e in np.eye(len(P))])
+    H = 0.5 * (H + H.T)
+    lam, vec, resid, _ = lowest_eigenpairs(lambda V: H @ V, m, 12, tol=1e-8, decide=None, maxiter=200)
+    Z = sla.null_space(m.MY.T)
+    dense = sla.eigvalsh(Z.T @ H @ Z, Z.T @ (m.M[:, None] * Z))[:12]
+    np.testing.assert_allclose(lam, dense, rtol=1e-6)
+    np.testing.assert_allclose(vec.T @ (m.M[:, None] * vec), np.eye(12), atol=1e-8)
+
+
+def test_harmonic_degrees_of_exact_harmonics():
+    from scipy.special import sph_harm_y
+
+    t = make_template("sphere", n_vertices=2562)
+    X = t.mesh.vertices
+    M = geo.mixed_voronoi_areas(X, t.mesh.faces)
+    d = X / np.linalg.norm(X, axis=1)[:, None]
+    th, ph = np.arccos(d[:, 2]), np.arctan2(d[:, 1], d[:, 0])
+    V = np.stack([sph_harm_y(l, m, th, ph).real for l, m in ((2, 1), (3, 0), (5, 2))], axis=1)
+    power = harmonic_degrees(X, V, M)
+    assert list(np.argmax(power, axis=1)) == [2, 3, 5]
+    assert power[[0, 1, 2], [2, 3, 5]].min() > 0.999
+
+
+# --------------------------------------------------------------------------- the sphere's spectrum
+def test_sphere_spectrum_converges_to_the_analytic_one():
+    """r 0.5, Γ 3 (SPEC section 6): λ_2, λ_3, λ_4 = 19, 107.5, 337.5, multiplicities 5, 7, 9.
+
+    The discrete eigenvalues converge at second order in h (at 642 and 2,562 vertices they are
+    4.3 % and 1.1 % low for l = 2), so the test asserts the multiplicities at 2,562, a 2.5 %
+    tolerance there, and the Richardson extrapolation (4 λ_2562 − λ_642) / 3 within 0.5 %.
+    """
+    p = Parameters(0.5, 3.0)
+    means = {}
+    for n in (642, 2562):
+        res = relaxed("sphere", n, p, eigenvalues=21, eig_decide=False, eig_tol=1e-6)
+        assert res.status == "minimum", res.message
+        st = res.stability
+        means[n] = cluster_means(st["eigenvalues"], st["mode"]["degrees"])
+    assert {l: c for l, (_, c) in means[2562].items()} == {2: 5, 3: 7, 4: 9}
+    for l in (2, 3, 4):
+        exact = sphere_lambda(l, 0.5, 3.0)
+        fine, coarse = means[2562][l][0], means[642][l][0]
+        assert abs(fine / exact - 1) < 0.025, (l, fine, exact)
+        assert abs((4 * fine - coarse) / 3 / exact - 1) < 0.005, (l, coarse, fine, exact)
+
+
+def test_sphere_without_stretching_is_a_saddle_at_the_papers_point():
+    """r 10, Γ 0.33, Υ 0: λ_2 = −4 (five-fold); the run ends `saddle` with escape off.
+
+    λ_2 is a small difference of large terms (−4 = 24 − 160 + 132), so its discretisation error is
+    large: measured +2.1 at 642 and −2.44 at 2,562 (and −3.61 at 10,242). At 2,562 it is negative and
+    five-fold; the Richardson extrapolation from 642 and 2,562 is within 15 % of −4.
+    """
+    p = Parameters(10.0, 0.33)
+    lam2 = {}
+    for n in (642, 2562):
+        res = relaxed("sphere", n, p, escape=False, eigenvalues=8)
+        st = res.stability
+        lam2[n] = cluster_means(st["eigenvalues"], st["mode"]["degrees"])[2]
+        if n == 2562:
+            assert res.status == "saddle", res.message
+            assert res.saddles and res.saddles[0]["l"] == 2 and res.saddles[0]["lambda"] < 0
+            assert lam2[n][1] == 5 and lam2[n][0] < -1.0
+    ext = (4 * lam2[2562][0] - lam2[642][0]) / 3
+    assert abs(ext / -4.0 - 1) < 0.15, (lam2, ext)
+
+
+def test_icosahedron_without_stretching_escapes_the_spherical_saddle():
+    """r 10, Γ 0.33, Υ 0 from the icosahedron at 2,562: never `minimum`; the sphere is recorded as a saddle."""
+    res = relaxed("icosahedron", 2562, Parameters(10.0, 0.33))
+    assert res.status != "minimum"
+    assert res.saddles and res.saddles[0]["lambda"] < 0 and res.saddles[0]["l"] == 2 and res.saddles[0]["escaped"]
+    assert res.status in ("left_family", "unbounded", "saddle", "mesh_failure", "minimum", "marginal") and res.message
+    assert res.fun < res.saddles[0]["energy"]
+
+
+# --------------------------------------------------------------------------- the run
+def test_energy_never_rises_inside_a_segment():
+    """Within one mesh the energy only falls (up to the rounding of the energy sum, energy_noise)."""
+    for name, params, stretch in (("icosahedron", Parameters(0.5, 3.0), False),
+                                  ("sphere", Parameters(10.0, 0.33, 4.0), True)):
+        res = relaxed(name, 642, params, certify=False)
+        h = res.history
+        assert len(h) > 5
+        scale = abs(res.final["E_W"]) + params.r * abs(res.final["E_H"]) + params.gamma * params.r**2 * res.final["E_C"]
+        for a, b in zip(h, h[1:]):
+            if a["segment"] == b["segment"]:
+                assert b["energy"] <= a["energy"] + mz.energy_noise(scale), (name, a, b)
+
+
+def test_icosahedron_to_sphere_is_a_certified_minimum_in_few_iterations():
+    res = relaxed("icosahedron", 2562, Parameters(0.5, 3.0))
+    assert res.status == "minimum" and res.gnorm <= 1e-6, res.message
+    assert res.nit <= 60
+    assert res.work["newton_steps"] >= 1 and res.work["hessian_vector_products"]["newton"] > 0
+    assert abs(res.stability["lambda_min"] / sphere_lambda(2, 0.5, 3.0) - 1) < 0.025
+    assert res.upkeep["count"] == 0 and res.volume_error < 1e-12
+
+
+@pytest.mark.slow
+def test_iterations_do_not_grow_with_resolution():
+    counts = {}
+    for n in (2562, 10242, 40962):
+        res = relaxed("icosahedron", n, Parameters(0.5, 3.0))
+        assert res.status == "minimum" and res.gnorm <= 1e-6, (n, res.message)
+        assert res.nit <= 60
+        counts[n] = res.nit
+    assert counts[40962] <= 1.5 * counts[2562], counts
+
+
+@pytest.mark.slow
+def test_sphere_spectrum_at_10242():
+    res = relaxed("sphere", 10242, Parameters(0.5, 3.0), eigenvalues=21, eig_decide=False, eig_tol=1e-6)
+    means = cluster_means(res.stability["eigenvalues"], res.stability["mode"]["degrees"])
+    assert {l: c for l, (_, c) in means.items()} == {2: 5, 3: 7, 4: 9}
+    for l in (2, 3, 4):
+        assert abs(means[l][0] / sphere_lambda(l, 0.5, 3.0) - 1) < 0.02
+    res = relaxed("sphere", 10242, Parameters(10.0, 0.33), escape=False, eigenvalues=8)
+    lam = [x for x, d in zip(res.stability["eigenvalues"], res.stability["mode"]["degrees"]) if d == 2]
+    assert len(lam) == 5 and all(abs(x / -4.0 - 1) < 0.15 for x in lam), lam
