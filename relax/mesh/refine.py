@@ -672,7 +672,7 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
 
     The run stops when the target is met (``reached=True``), when the budget
     is spent, after ``max_passes`` passes, or when the largest metric has not
-    gone below its best for three passes (refinement is not converging); the vertex count never exceeds
+    gone below its best for two passes (refinement is not converging); the vertex count never exceeds
     ``max_vertices``.  A crease (a feature sharper than any mesh, where |H|
     grows like 1/edge) never meets the target; the budget ends it.
 
@@ -749,8 +749,8 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
             best, worse = res.H_edge_local, 0
         else:
             worse += 1
-            if worse >= 3:
-                why = ("not converging: H_edge {after:.3g} > %.3g and not below its best (%.3g) for three "
+            if worse >= 2:
+                why = ("not converging: H_edge {after:.3g} > %.3g and not below its best (%.3g) for two "
                        "passes, with {n} vertices (a crease or a kink of the input?)" % (target, best))
                 break
         mark = _budgeted_marks(res.face_edge, res.per_edge, over, room)
