@@ -4,10 +4,11 @@ A feature of the surface is resolved when it spans several edges.  The measure
 used throughout the project is ``|H| x edge length``: H the signed mean
 curvature per vertex (:func:`relax.mesh.geometry.mean_curvature`, units 1/R)
 and edge lengths in R, so the product is dimensionless and independent of the
-scale of the mesh.  It is the edge length over the smaller curvature radius of
-a cylinder-like feature, halved (``H = 1 / (2 rho)`` on a cylinder of radius
-``rho``); above about 0.5 a feature (a rim, a cone tip at a disclination) is
-narrower than two edges and its discrete energy depends on the mesh.
+scale of the mesh.  It is the edge length in units of ``1 / |H|``: on a sphere
+of radius ``rho`` the edge over the radius, on a cylinder (a rim) of radius
+``rho`` half of it (``H = 1 / (2 rho)``).  Above about 0.5 a feature (a rim, a
+cone tip at a disclination) is narrower than two edges and its discrete energy
+depends on the mesh.
 
 Two definitions are provided by :func:`resolution_metric`:
 
@@ -119,10 +120,12 @@ def _min_face_angles(V, F):
     return out
 
 
-def _volume_centroid(V, F):
+def _volume_and_centroid(V, F):
+    """Enclosed volume (as :func:`relax.mesh.base.signed_volume`) and volume centroid."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     tv = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
-    return (tv[:, None] * (a + b + c)).sum(axis=0) / (4.0 * tv.sum())
+    vol = float(tv.sum())
+    return vol, (tv @ (a + b + c)) / (4.0 * vol)
 
 
 # ----------------------------------------------------------------------------
@@ -387,10 +390,9 @@ def restore_volume(vertices, faces, volume, *, wall_z=None):
         ``w``.
     """
     V, F = _arrays(vertices, faces)
-    vol = signed_volume(V, F)
+    vol, w = _volume_and_centroid(V, F)
     if not (vol > 0 and volume > 0):
         raise ValueError("restore_volume needs positive volumes")
-    w = _volume_centroid(V, F)
     if wall_z is not None:
         w[2] = float(wall_z)
     s = float(np.cbrt(volume / vol))
@@ -465,7 +467,7 @@ def _finish(V0, F0, V, F, prot, o2n, counts, passes, target, before, keep_volume
     s, w = 1.0, np.zeros(3)
     if after is None:
         after = resolution_metric(V, F)     # scale-free: the same before or after the similarity
-    if keep_volume and signed_volume(V, F) != vol0:
+    if keep_volume and any(counts):          # nothing done: nothing to restore
         V, s, w = restore_volume(V, F, vol0, wall_z=wall_z)
     reached = bool(after.H_edge_local <= target)
     return RefineResult(
@@ -672,9 +674,14 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
 
     The run stops when the target is met (``reached=True``), when the budget
     is spent, after ``max_passes`` passes, or when the largest metric has not
-    gone below its best for two passes (refinement is not converging); the vertex count never exceeds
-    ``max_vertices``.  A crease (a feature sharper than any mesh, where |H|
-    grows like 1/edge) never meets the target; the budget ends it.
+    gone below its best for two passes (refinement is not converging); the
+    vertex count never exceeds ``max_vertices``.  A crease that splits keep
+    sharp (the contact line on a wall, whose edges get plain midpoints) has
+    |H| growing like 1/edge and never meets the target: the no-progress rule
+    or the budget ends it.  Off the wall the surface-following points round
+    creases of the input off: the refinement interpolates a smooth surface
+    through the input vertices, it does not keep sharp features, and it
+    cannot add detail the input lacks (relax again after refining).
 
     Parameters
     ----------
@@ -727,7 +734,6 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
     if coarsen_below is not None:
         V, F, o2n, n_col, n_flip = coarsen_flat(V, F, prot, below=coarsen_below, max_edge=coarsen_max_edge,
                                                 min_angle_deg=min_angle_deg, wall_z=wall_z, wall_tol=wall_tol)
-        V = V.copy() if V is V0 else V
     p = o2n[prot]
     passes = 0
     why = None
