@@ -1,0 +1,224 @@
+"""Resolved, certified minima: coarse-to-fine continuation, adaptive refinement, a resolution study.
+
+One template at one material point (r, Γ, Υ, Π) becomes one row of numbers
+that can be trusted, or a named reason why not:
+
+1. **coarse level**: the template at ``vertices`` relaxed to a certified
+   minimum (:func:`relax.optimize.relax_droplet`); while the minimum has a
+   feature narrower than two edges (``H_edge`` > ``target``, per edge:
+   ``max(|H_i|, |H_j|) × |x_i − x_j|``, :func:`relax.mesh.refine.resolution_metric`)
+   the mesh is refined where it is (:func:`relax.mesh.refine.refine_adaptive`)
+   and relaxed again, within a quarter of the vertex budget;
+2. **fine level**: the coarse minimum subdivided once (1 → 4 triangles, h
+   halves, :func:`relax.mesh.refine.uniform_refine`; defects keep their
+   vertices) and relaxed again (continuation: Surface Evolver's practice),
+   adaptively refined within the budget when needed;
+3. **the resolution study**: the energy is extrapolated from the two levels
+   with the convergence order measured for the shape family
+   (:data:`ORDERS`), ``E_ext = E_f + (E_f − E_c) / ((h_c/h_f)^p − 1)``, and
+   ``E_error = |E_ext − E_f|`` is its error bar (the correction itself: the
+   fine value's error estimate, larger than the extrapolated value's).
+
+Statuses of a row: the relaxer's (:data:`relax.optimize.STATUSES`) of the
+level that ended the study, or ``under_resolved`` (a minimum whose H_edge
+stays above the target within the vertex budget: never reported as a
+minimum).  A ``minimum`` row has ``λ_min > 0`` and ``H_edge ≤ target`` at
+both levels; ``flags`` names a class that differs between the levels
+(``class_changed``) — a row whose fine level is not a minimum while the
+coarse one was (the sign of ``λ_min`` changed) takes the fine status and the
+flag ``lambda_sign_changed``.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..energy.total import TERMS, Parameters
+from ..mesh.refine import refine_adaptive, resolution_metric, uniform_refine
+from ..optimize import RelaxOptions, relax_droplet
+
+__all__ = ["ResolveOptions", "ORDERS", "resolved_minimum", "extrapolate", "ROW_KEYS"]
+
+log = logging.getLogger(__name__)
+
+#: convergence order of the relaxed energy per shape family, measured by
+#: tests/test_resolved.py on continuation chains (642 -> 2562 -> 10242)
+ORDERS = {"sphere-like": 2.0, "icosahedral": 2.0, "platelet": 2.0, "other": 2.0}
+
+#: the keys of a row (besides the five terms, fine level)
+ROW_KEYS = ("status", "lambda_min", "E_relaxed", "E_relaxed_fine", "E_extrapolated", "E_error", "vertices",
+            "vertices_fine", "H_edge", "class", "flags", "order", "iterations", "iterations_fine", "seconds",
+            "message")
+
+
+@dataclass(frozen=True)
+class ResolveOptions:
+    """Options of :func:`resolved_minimum`.
+
+    Parameters
+    ----------
+    vertices : int
+        Template vertices of the coarse level.
+    max_vertices : int
+        Vertex budget of the fine level (the coarse level gets a quarter).
+    target : float
+        Largest per-edge ``|H| × edge`` of a resolved mesh.
+    core : float
+        Defect core size (R).
+    fine : bool
+        Compute the fine level (the resolution study); off: one level only.
+    refine_passes : int
+        Adaptive refinements (each followed by a relaxation) per level at most.
+    """
+
+    vertices: int = 642
+    max_vertices: int = 10242
+    target: float = 0.5
+    core: float = 0.04
+    fine: bool = True
+    refine_passes: int = 3
+
+    def __post_init__(self):
+        for k in ("vertices", "max_vertices", "refine_passes"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"resolve option {k} must be a positive integer, got {v!r}")
+        if not (math.isfinite(self.target) and self.target > 0):
+            raise ValueError(f"resolve option target must be > 0, got {self.target!r}")
+        if not (math.isfinite(self.core) and self.core >= 0):
+            raise ValueError(f"resolve option core must be >= 0, got {self.core!r}")
+        if self.fine and self.max_vertices < 4 * self.vertices - 6:
+            raise ValueError(f"max_vertices {self.max_vertices} cannot hold the fine level of a "
+                             f"{self.vertices}-vertex mesh (needs {4 * self.vertices - 6})")
+
+
+def extrapolate(E_coarse, E_fine, h_coarse, h_fine, order):
+    """Richardson: ``(E_ext, |E_ext − E_fine|)`` from two levels of mesh size ``h``."""
+    ratio = (h_coarse / h_fine) ** order
+    if not ratio > 1.0 + 1e-9:
+        return float(E_fine), float("nan")
+    ext = E_fine + (E_fine - E_coarse) / (ratio - 1.0)
+    return float(ext), float(abs(ext - E_fine))
+
+
+def _mean_edge(V, F):
+    return float(np.mean(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)))
+
+
+@dataclass
+class _Level:
+    res: object
+    h_edge: float
+    n_vertices: int
+    refinements: int = 0
+    iterations: int = 0
+    seconds: float = 0.0
+    messages: list = field(default_factory=list)
+
+
+def _relax_level(V, F, dv, defects, params, ropts, budget, target, passes, wall):
+    """Relax, and refine-and-relax while a minimum is under-resolved (within ``budget`` vertices)."""
+    res = relax_droplet(V, F, defects, dv, params, ropts)
+    lv = _Level(res, resolution_metric(res.x, res.faces).H_edge_local, len(res.x))
+    lv.iterations, lv.seconds = res.nit, res.seconds
+    for _ in range(passes):
+        if res.status != "minimum" or lv.h_edge <= target:
+            break
+        if len(res.x) >= budget:
+            break
+        rr = refine_adaptive(res.x, res.faces, res.defect_vertices, target=target, max_vertices=budget,
+                             wall_z=float(res.x[:, 2].max()) if wall else None)
+        if rr.n_split == 0:
+            lv.messages.append(rr.message)
+            break
+        lv.refinements += 1
+        res = relax_droplet(rr.vertices, rr.faces, defects, rr.protected, params, ropts)
+        lv.res, lv.h_edge, lv.n_vertices = res, resolution_metric(res.x, res.faces).H_edge_local, len(res.x)
+        lv.iterations += res.nit
+        lv.seconds += res.seconds
+    return lv
+
+
+def _terms(res):
+    out = {k: float(res.final[k]) for k in TERMS}
+    out["E"] = float(res.final["E"])
+    return out
+
+
+def resolved_minimum(template, params: Parameters, options: ResolveOptions | None = None,
+                     relax_options: RelaxOptions | None = None):
+    """The resolved, certified minimum of a template at one material point (module docstring).
+
+    Parameters
+    ----------
+    template : {"sphere", "icosahedron", "platelet"}
+    params : Parameters
+    options : ResolveOptions
+    relax_options : RelaxOptions
+
+    Returns
+    -------
+    row : dict
+        :data:`ROW_KEYS`, plus ``terms`` (fine level, or coarse when there is no fine level),
+        ``descriptors`` and ``stability`` of the last level, and ``result`` (the last
+        :class:`relax.optimize.RelaxResult`, for writing its mesh).
+    """
+    from shapes.templates import make_template
+
+    o = options or ResolveOptions()
+    ro = relax_options or RelaxOptions()
+    t0 = time.perf_counter()
+    tpl = make_template(template, n_vertices=o.vertices, core=o.core)
+    defects = tpl.defects
+    wall = params.pi > 0
+    budget_c = o.max_vertices // 4 if o.fine else o.max_vertices
+    c = _relax_level(np.array(tpl.mesh.vertices), np.array(tpl.mesh.faces), np.array(tpl.defect_vertices),
+                     defects, params, ro, budget_c, o.target, o.refine_passes, wall)
+    rc = c.res
+    row = {"status": rc.status, "lambda_min": _lmin(rc), "E_relaxed": float(rc.fun), "E_relaxed_fine": math.nan,
+           "E_extrapolated": math.nan, "E_error": math.nan, "vertices": c.n_vertices, "vertices_fine": 0,
+           "H_edge": c.h_edge, "class": rc.final["family"], "flags": "", "order": math.nan,
+           "iterations": c.iterations, "iterations_fine": 0, "message": rc.message,
+           "terms": _terms(rc), "descriptors": rc.final["descriptors"], "stability": rc.stability,
+           "saddles": len(rc.saddles), "result": rc}
+    if rc.status == "minimum" and c.h_edge > o.target:
+        row["status"] = "under_resolved"
+        row["message"] = (f"a minimum with H_edge {c.h_edge:.3g} > {o.target:g} at {c.n_vertices} vertices: a feature "
+                          f"is narrower than two edges within the coarse budget of {budget_c} vertices")
+    if row["status"] != "minimum" or not o.fine:
+        row["seconds"] = time.perf_counter() - t0
+        return row
+    ur = uniform_refine(rc.x, rc.faces, rc.defect_vertices, wall_z=float(rc.x[:, 2].max()) if wall else None)
+    f = _relax_level(ur.vertices, ur.faces, ur.protected, defects, params, ro, o.max_vertices, o.target,
+                     o.refine_passes, wall)
+    rf = f.res
+    flags = []
+    if rf.final["family"] != rc.final["family"]:
+        flags.append("class_changed")
+    row.update(status=rf.status, lambda_min=_lmin(rf), E_relaxed_fine=float(rf.fun), vertices_fine=f.n_vertices,
+               H_edge=f.h_edge, iterations_fine=f.iterations, message=rf.message, terms=_terms(rf),
+               descriptors=rf.final["descriptors"], stability=rf.stability, saddles=row["saddles"] + len(rf.saddles),
+               result=rf)
+    row["class"] = rf.final["family"]
+    if rf.status == "minimum" and f.h_edge > o.target:
+        row["status"] = "under_resolved"
+        row["message"] = (f"a minimum with H_edge {f.h_edge:.3g} > {o.target:g} at {f.n_vertices} vertices "
+                          f"(budget {o.max_vertices})")
+    elif rf.status != "minimum":
+        flags.append("lambda_sign_changed" if rf.status in ("saddle", "left_family", "unbounded") and rf.saddles
+                     else "fine_level_" + rf.status)
+    if row["status"] == "minimum":
+        p = ORDERS.get(rf.final["family"], 2.0)
+        ext, err = extrapolate(rc.fun, rf.fun, _mean_edge(rc.x, rc.faces), _mean_edge(rf.x, rf.faces), p)
+        row.update(E_extrapolated=ext, E_error=err, order=p)
+    row["flags"] = ";".join(flags)
+    row["seconds"] = time.perf_counter() - t0
+    return row
+
+
+def _lmin(res):
+    return float(res.stability["lambda_min"]) if res.stability else math.nan
