@@ -118,12 +118,13 @@ class _Level:
     iterations: int = 0
     seconds: float = 0.0
     messages: list = field(default_factory=list)
+    initial: dict | None = None     # the record of the level's starting mesh, unrelaxed
 
 
 def _relax_level(V, F, dv, defects, params, ropts, budget, target, passes, wall):
     """Relax, and refine-and-relax while a minimum is under-resolved (within ``budget`` vertices)."""
     res = relax_droplet(V, F, defects, dv, params, ropts)
-    lv = _Level(res, resolution_metric(res.x, res.faces).H_edge_local, len(res.x))
+    lv = _Level(res, resolution_metric(res.x, res.faces).H_edge_local, len(res.x), initial=res.initial)
     lv.iterations, lv.seconds = res.nit, res.seconds
     for _ in range(passes):
         if res.status != "minimum" or lv.h_edge <= target:
@@ -164,8 +165,9 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
     -------
     row : dict
         :data:`ROW_KEYS`, plus ``terms`` (fine level, or coarse when there is no fine level),
-        ``descriptors`` and ``stability`` of the last level, and ``result`` (the last
-        :class:`relax.optimize.RelaxResult`, for writing its mesh).
+        ``descriptors`` and ``stability`` of the last level, ``fixed`` (the template at the
+        coarse resolution, unrelaxed: every term, ``E``, ``Phi``, ``descriptors``, ``family``)
+        and ``result`` (the last :class:`relax.optimize.RelaxResult`, for writing its mesh).
     """
     from shapes.templates import make_template
 
@@ -184,7 +186,7 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
            "H_edge": c.h_edge, "class": rc.final["family"], "flags": "", "order": math.nan,
            "iterations": c.iterations, "iterations_fine": 0, "message": rc.message,
            "terms": _terms(rc), "descriptors": rc.final["descriptors"], "stability": rc.stability,
-           "saddles": len(rc.saddles), "result": rc}
+           "saddles": len(rc.saddles), "fixed": c.initial, "result": rc}
     if rc.status == "minimum" and c.h_edge > o.target:
         row["status"] = "under_resolved"
         row["message"] = (f"a minimum with H_edge {c.h_edge:.3g} > {o.target:g} at {c.n_vertices} vertices: a feature "
