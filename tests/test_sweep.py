@@ -1,5 +1,6 @@
-"""The validation sweep: identical results serial / process pool / Dask, resume after a kill, bad input."""
-import os
+"""The validation sweep on resolved minima: identical rows serial / process pool / Dask, resume after a kill,
+under_resolved within a small budget, bad input, --report-only."""
+import shutil
 import signal
 import subprocess
 import sys
@@ -8,9 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from relax.workflows.sweep import COLUMNS, SweepConfig, SweepError, parse_grid, read_results, run_sweep
+from relax.workflows.sweep import COLUMNS, SweepConfig, SweepError, grid_tasks, parse_grid, read_results, run_sweep, \
+    run_task
 
-GRID = dict(r="1,6,20", gamma="0.1,0.5,2", upsilon=4.0, pi=0.0, vertices=642, max_iter=25)
+# 2 x 2 points, the platelet (the template whose runs take the most different paths), coarse 642 -> fine
+# 2562: (1, 0.05) runs away (unbounded), (1, 2) relaxes, with mesh upkeep, into a sphere-like certified minimum
+# at both levels, (40, *) leaves its family; about 15 s serially
+GRID = dict(r="1,40", gamma="0.05,2", upsilon=4.0, pi=0.0, vertices=642, max_vertices=2562, templates="platelet")
+N_TASKS = 4
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "validate_phase_diagram.py"
 
 
@@ -18,7 +24,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "validate_phase_diagr
 def serial(tmp_path_factory):
     out = tmp_path_factory.mktemp("serial")
     info = run_sweep(SweepConfig(out=str(out), workers=1, **GRID))
-    assert info["computed"] == 27 and info["total"] == 27
+    assert info["computed"] == N_TASKS and info["total"] == N_TASKS
     return out
 
 
@@ -32,16 +38,29 @@ def test_grid_parsing():
             parse_grid(bad, "r")
 
 
-def test_serial_rows_complete_and_sane(serial):
+def test_serial_rows_are_resolution_studies(serial):
     rows = read_results(serial / "results.csv")
-    assert len(rows) == 27
-    assert len({(r["point"], r["template"]) for r in rows}) == 27
-    for r in rows:
+    assert len(rows) == N_TASKS
+    assert len({(r["point"], r["template"]) for r in rows}) == N_TASKS
+    for c in ("status", "lambda_min", "E_relaxed", "E_relaxed_fine", "E_extrapolated", "E_error", "vertices",
+              "vertices_fine", "H_edge", "class", "flags", "E_fixed", "E_S_fixed", "E_S_relaxed", "saddles",
+              "gradient_norm", "iterations", "area_ratio"):
+        assert c in COLUMNS
+    minima = [r for r in rows if r["status"] == "minimum"]
+    assert minima, "the tiny grid must hold certified minima"
+    for r in minima:
+        assert float(r["lambda_min"]) > 0
+        assert float(r["H_edge"]) <= 0.5
+        assert int(r["vertices_fine"]) > int(r["vertices"])
+        assert 0 <= float(r["E_error"]) < 1e-2 * abs(float(r["E_extrapolated"])) + 0.1
         assert float(r["volume_error"]) < 1e-10
+        # the relaxed coarse level lies below the template it started from (same mesh)
         assert float(r["E_relaxed"]) <= float(r["E_fixed"]) + 1e-9 * abs(float(r["E_fixed"]))
-    assert len(list((serial / "meshes").glob("*.vtu"))) == 27
-    lines = (serial / "timings.csv").read_text().splitlines()
-    assert len(lines) == 28
+    for r in rows:
+        if r["status"] != "minimum":
+            assert r["E_extrapolated"] == "nan" and r["E_error"] == "nan"
+    assert len(list((serial / "meshes").glob("*.vtu"))) == N_TASKS
+    assert len((serial / "timings.csv").read_text().splitlines()) == N_TASKS + 1
 
 
 def test_process_pool_gives_identical_csv(serial, tmp_path):
@@ -56,26 +75,64 @@ def test_dask_local_cluster_gives_identical_csv(serial, tmp_path):
     assert (tmp_path / "dask" / "results.csv").read_bytes() == (serial / "results.csv").read_bytes()
 
 
-def test_killed_sweep_resumes_without_duplicates(serial, tmp_path):
+def _cmd(out):
+    return [sys.executable, str(SCRIPT), "--r", GRID["r"], "--gamma", GRID["gamma"], "--upsilon", "4", "--pi", "0",
+            "--vertices", "642", "--max-vertices", "2562", "--templates", GRID["templates"], "--workers", "1",
+            "--out", str(out), "--quiet"]
+
+
+def test_killed_sweep_resumes_to_the_identical_file(serial, tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, str(SCRIPT), "--r", GRID["r"], "--gamma", GRID["gamma"], "--upsilon", "4", "--pi", "0",
-           "--vertices", "642", "--max-iter", "25", "--workers", "1", "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
+    proc = subprocess.Popen(_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     csv_path = out / "results.csv"
+    deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
-        if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 6:
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 2:
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     n_before = len(read_results(csv_path))
-    assert 0 < n_before < 27
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert 0 < n_before < N_TASKS
+    done = subprocess.run(_cmd(out), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    assert f"{27 - n_before} relaxations computed, {n_before} already done" in done.stdout
+    assert f"{N_TASKS - n_before} relaxations computed, {n_before} already done" in done.stdout
     assert csv_path.read_bytes() == (serial / "results.csv").read_bytes()
-    assert (out / "report.md").exists() and (out / "phase_relaxed.png").exists()
+    assert (out / "report.md").exists() and (out / "relaxed_phase.png").exists()
+
+
+def test_report_only_from_results_csv_alone(serial, tmp_path):
+    out = tmp_path / "copy"
+    out.mkdir()
+    for f in ("sweep.json", "results.csv"):
+        shutil.copy(serial / f, out / f)
+    r = subprocess.run([sys.executable, str(SCRIPT), "--report-only", "--out", str(out)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    text = (out / "report.md").read_text()
+    for f in ("relaxed_phase.png", "relaxed_gain.png"):
+        assert (out / f).stat().st_size > 10_000
+        assert f"]({f})" in text
+    assert "## The answer" in text and "Agreement on certified minima only" in text
+    assert "Where resolution stops it" in text and "(no timings.csv)" in text
+    assert "Substituting" not in r.stderr and "findfont" not in r.stderr
+
+
+def test_under_resolved_within_the_budget():
+    """A minimum whose features stay above the target within the budget is never reported as a minimum.
+
+    Sphere at (1, 2): a certified minimum at 642 vertices with per-edge |H| x edge 0.083; asked for 0.05
+    with a budget of 2562 (the coarse level gets 640 < 642 vertices: no room to refine).
+    """
+    cfg = SweepConfig(out="unused", r="1", gamma="2", vertices=642, max_vertices=2562, target=0.05,
+                      templates="sphere", workers=1)
+    res = run_task(grid_tasks(cfg)[0])
+    row = res["row"]
+    assert row["status"] == "under_resolved"
+    assert row["H_edge"] > 0.05 and row["vertices_fine"] == 0
+    assert row["lambda_min"] > 0          # it is a minimum, just not a resolved one
+    assert row["E_extrapolated"] != row["E_extrapolated"]    # nan: no error bar for what is not resolved
+    assert "H_edge" in row["message"] and "budget" in row["message"]
 
 
 def test_bad_input_and_foreign_results_untouched(serial, tmp_path):
@@ -87,10 +144,16 @@ def test_bad_input_and_foreign_results_untouched(serial, tmp_path):
         SweepConfig(out=str(tmp_path / "a"), r="1,inf", gamma="1")
     with pytest.raises(SweepError, match="non-finite"):
         SweepConfig(out=str(tmp_path / "a"), r="1", gamma="nan")
+    with pytest.raises(SweepError, match="cannot hold the fine level"):
+        SweepConfig(out=str(tmp_path / "a"), r="1", gamma="1", vertices=642, max_vertices=2000)
+    with pytest.raises(SweepError, match="vertices must be >= 642"):
+        SweepConfig(out=str(tmp_path / "a"), r="1", gamma="1", vertices=162)
+    with pytest.raises(SweepError, match="target"):
+        SweepConfig(out=str(tmp_path / "a"), r="1", gamma="1", target=0.0)
     before = (serial / "results.csv").read_bytes()
-    other = dict(GRID, upsilon=2.0)
-    with pytest.raises(SweepError, match="different parameters"):
-        run_sweep(SweepConfig(out=str(serial), workers=1, **other))
+    for other in (dict(GRID, upsilon=2.0), dict(GRID, max_vertices=10242)):
+        with pytest.raises(SweepError, match="different parameters"):
+            run_sweep(SweepConfig(out=str(serial), workers=1, **other))
     assert (serial / "results.csv").read_bytes() == before
     stray = tmp_path / "stray"
     stray.mkdir()
@@ -104,14 +167,17 @@ def test_script_reports_errors(tmp_path):
     r = subprocess.run([sys.executable, str(SCRIPT), "--r", "", "--gamma", "1", "--out", str(tmp_path / "x")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "empty grid" in r.stderr
+    r = subprocess.run([sys.executable, str(SCRIPT), "--r", "1", "--gamma", "1", "--max-vertices", "100",
+                        "--out", str(tmp_path / "y")], capture_output=True, text=True)
+    assert r.returncode == 2 and "cannot hold the fine level" in r.stderr
 
 
 def test_config_file_drives_the_sweep(tmp_path):
     cfg = tmp_path / "sweep.toml"
-    cfg.write_text('r = "2"\ngamma = "1.0"\nupsilon = 0.0\nvertices = 642\nmax_iter = 10\nworkers = 1\n'
+    cfg.write_text('r = "40"\ngamma = "0.05"\nupsilon = 4.0\nvertices = 642\nmax_vertices = 2562\nworkers = 1\n'
                    'templates = "sphere"\n' + f'out = "{tmp_path / "c"}"\n')
     r = subprocess.run([sys.executable, str(SCRIPT), "--config", str(cfg), "--quiet"], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr
     rows = read_results(tmp_path / "c" / "results.csv")
-    assert len(rows) == 1 and rows[0]["template"] == "sphere" and float(rows[0]["r"]) == 2.0
+    assert len(rows) == 1 and rows[0]["template"] == "sphere" and float(rows[0]["r"]) == 40.0

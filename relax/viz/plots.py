@@ -25,6 +25,7 @@ from relax.tables.energy_tables import SHAPES
 
 __all__ = [
     "COLUMN_WIDTH_IN",
+    "STYLE",
     "save_figure",
     "plot_phase_diagram",
     "plot_critical_sizes",
@@ -46,6 +47,9 @@ _STYLE = {
     "legend.frameon": False,
     "mathtext.fontset": "cm",
 }
+#: The figures' rcParams (8 pt text, Computer Modern mathtext: no font substitution), for
+#: ``matplotlib.rc_context(STYLE)`` around figures built elsewhere (relax.workflows.report).
+STYLE = _STYLE
 #: Region colours: sphere, icosahedron (yellow, as in the paper), platelet.
 SHAPE_COLOURS = ("#cfe3f5", "#fbe38e", "#f4b6a6")
 _GAMMA_COLOURS = ("#1f5fa8", "#c0392b", "#2e8b57", "#7d3c98", "#d68910")

@@ -1,22 +1,44 @@
 """Does the fixed-template phase diagram survive relaxation?  The validation sweep.
 
 At every grid point (r, Gamma) and for every template, the sweep records the
-fixed-template energy (the same mesh, unrelaxed), relaxes the template under
-the full energy (:func:`relax.optimize.minimize.relax_droplet`) and records the relaxed
-energy with every term, the status, shape descriptors and the class of the
-relaxed shape (:func:`relax.mesh.descriptors.classify_shape`).
+fixed-template energy (the template at the coarse resolution, unrelaxed) and
+the template's resolved, certified minimum
+(:func:`relax.workflows.resolved.resolved_minimum`: coarse level, adaptive
+refinement, a fine level about 4x finer, Richardson extrapolation), or the
+named status at which it ended instead (``under_resolved`` when a minimum
+needs more vertices than the budget).
 
 Output folder
 -------------
-- ``sweep.json``: the sweep's parameters (grid, Upsilon, Pi, resolution, ...);
-  a folder holding another sweep's parameters is refused, never overwritten.
-- ``results.csv``: one row per (point, template), appended by the driver in
-  task order as results arrive (out-of-order completions wait in memory), so
-  an interrupted sweep leaves a prefix of the full file and a rerun appends
-  the rest: no row is duplicated or lost, and serial, process-pool and Dask
-  runs write byte-identical files.  Wall times are not in it (they differ
-  from run to run) but in ``timings.csv``.
-- ``meshes/<template>_<point>.vtu``: the relaxed meshes (H, K, area).
+- ``sweep.json``: the sweep's parameters (grid, Upsilon, Pi, resolution and
+  budget, ...); a folder holding another sweep's parameters is refused,
+  never overwritten.
+- ``results.csv``: one row per (point, template), :data:`COLUMNS`, appended by
+  the driver in task order as results arrive (out-of-order completions wait
+  in memory), so an interrupted sweep leaves a prefix of the full file and a
+  rerun appends the rest: no row is duplicated or lost, and serial,
+  process-pool and Dask runs write byte-identical files.  Wall times are not
+  in it (they differ from run to run) but in ``timings.csv``.
+- ``meshes/<template>_<point>.vtu``: the last relaxed mesh of each row (H, K, area).
+
+Columns of ``results.csv``
+--------------------------
+``point, r, gamma, template``; the resolution study (:data:`relax.workflows.resolved.ROW_KEYS`):
+``status`` (:data:`relax.optimize.STATUSES`, ``under_resolved``, or ``failed``
+when the task raised), ``lambda_min`` (lowest Hessian eigenvalue, area
+metric, κ/R⁴, of the last level), ``E_relaxed`` (coarse level),
+``E_relaxed_fine``, ``E_extrapolated``, ``E_error`` (minimum rows only),
+``vertices``, ``vertices_fine`` (after adaptive refinement; 0 without a fine
+level), ``H_edge`` (per-edge ``|H| x edge`` of the last level,
+:func:`relax.mesh.refine.resolution_metric`), ``class``, ``flags``, ``order``;
+the fixed template: ``E_fixed``, ``E_W_fixed`` ... ``E_G_fixed``,
+``Phi_fixed``; the relaxed terms of the last level (the fine one when there
+is one): ``E_W_relaxed`` ... ``E_G_relaxed``, ``Phi_relaxed``; the work:
+``iterations``, ``iterations_fine``, ``saddles`` (saddles met and escaped),
+``mode_l`` (dominant degree of the lowest mode), ``gradient_norm`` (force
+density, κ/R³), ``volume_error``, ``left_family``; the shape descriptors of
+the last level (:func:`relax.mesh.descriptors.shape_descriptors`; its global
+``H_edge`` as ``H_edge_global``); and ``message``.
 
 Workers (local processes or a Dask cluster) only compute and return arrays
 and numbers; the driver alone writes files, so workers need no shared disk.
@@ -32,26 +54,27 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..mesh.descriptors import classify_shape
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, write_vtu
 
 __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", "run_sweep", "read_results",
-           "COLUMNS", "TEMPLATES"]
+           "COLUMNS", "TEMPLATES", "csv_line"]
 
 log = logging.getLogger(__name__)
 
 TEMPLATES = ("sphere", "icosahedron", "platelet")
 TERMS = ("E_W", "E_H", "E_C", "E_S", "E_G")
-DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction", "H_edge")
-COLUMNS = (["point", "r", "gamma", "template", "status", "class", "left_family", "iterations", "evaluations",
-            "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["E_relaxed"] + [f"{t}_relaxed" for t in TERMS]
-           + ["Phi_fixed", "Phi_relaxed", "volume_error", "gradient_norm", "vertices_final"] + list(DESCRIPTORS))
+DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction")
+COLUMNS = (["point", "r", "gamma", "template", "status", "lambda_min", "E_relaxed", "E_relaxed_fine",
+            "E_extrapolated", "E_error", "vertices", "vertices_fine", "H_edge", "class", "flags", "order",
+            "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["Phi_fixed"] + [f"{t}_relaxed" for t in TERMS]
+           + ["Phi_relaxed", "iterations", "iterations_fine", "saddles", "mode_l", "gradient_norm",
+              "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"])
 
 
 class SweepError(ValueError):
@@ -109,11 +132,12 @@ class SweepConfig:
     gamma: tuple
     upsilon: float = 4.0
     pi: float = 0.0
-    vertices: int = 642
+    vertices: int = 642       # coarse level (template resolution)
+    max_vertices: int = 10242  # vertex budget of the fine level (the coarse level gets a quarter)
+    target: float = 0.5       # largest per-edge |H| x edge of a resolved minimum
     core: float = 0.04
     templates: tuple = TEMPLATES
-    max_iter: int = 1500
-    tol: float = 1e-4
+    max_iter: int = 500       # relaxer cap per relaxation (L-BFGS iterations + Newton steps)
     workers: int = 0          # 0: all cores; 1: serial
     scheduler: str | None = None
 
@@ -130,16 +154,21 @@ class SweepConfig:
         if unknown:
             raise SweepError(f"unknown template {unknown[0]!r}; choose from {TEMPLATES}")
         object.__setattr__(self, "templates", tpl)
-        for k in ("upsilon", "pi", "core", "tol"):
+        for k in ("upsilon", "pi", "core", "target"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 raise SweepError(f"{k} must be a finite number, got {v!r}")
-        if self.upsilon < 0 or self.pi < 0 or self.core < 0 or self.tol <= 0:
-            raise SweepError("upsilon, pi and core must be >= 0 and tol > 0")
-        for k in ("vertices", "max_iter"):
+        if self.upsilon < 0 or self.pi < 0 or self.core < 0 or self.target <= 0:
+            raise SweepError("upsilon, pi and core must be >= 0 and target > 0")
+        for k in ("vertices", "max_vertices", "max_iter"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
                 raise SweepError(f"{k} must be a positive integer, got {v!r}")
+        if self.vertices < 642:
+            raise SweepError(f"vertices must be >= 642 (the coarsest template), got {self.vertices}")
+        if self.max_vertices < 4 * self.vertices - 6:
+            raise SweepError(f"max_vertices {self.max_vertices} cannot hold the fine level of a {self.vertices}-vertex "
+                             f"template (needs >= {4 * self.vertices - 6})")
         if isinstance(self.workers, bool) or not isinstance(self.workers, (int, np.integer)) or self.workers < 0:
             raise SweepError(f"workers must be an integer >= 0, got {self.workers!r}")
 
@@ -162,8 +191,8 @@ def grid_tasks(cfg: SweepConfig):
         for g in cfg.gamma:
             for t in cfg.templates:
                 tasks.append({"point": p, "r": r, "gamma": g, "template": t, "upsilon": cfg.upsilon,
-                              "pi": cfg.pi, "vertices": cfg.vertices, "core": cfg.core,
-                              "max_iter": cfg.max_iter, "tol": cfg.tol})
+                              "pi": cfg.pi, "vertices": cfg.vertices, "max_vertices": cfg.max_vertices,
+                              "target": cfg.target, "core": cfg.core, "max_iter": cfg.max_iter})
             p += 1
     return tasks
 
@@ -172,52 +201,87 @@ def _key(point, template):
     return f"{int(point)}:{template}"
 
 
+def _num(x):
+    return math.nan if x is None else float(x)
+
+
+def task_row(task, row):
+    """The CSV row (a dict over :data:`COLUMNS`) of one task from a :func:`resolved_minimum` row."""
+    out = {"point": task["point"], "r": task["r"], "gamma": task["gamma"], "template": task["template"]}
+    for k in ("status", "lambda_min", "E_relaxed", "E_relaxed_fine", "E_extrapolated", "E_error", "vertices",
+              "vertices_fine", "H_edge", "class", "flags", "order"):
+        out[k] = row[k]
+    fx = row["fixed"]
+    out["E_fixed"] = fx["E"]
+    for t in TERMS:
+        out[f"{t}_fixed"] = fx[t]
+    out["Phi_fixed"] = _num(fx.get("Phi"))
+    res = row["result"]
+    for t in TERMS:
+        out[f"{t}_relaxed"] = row["terms"][t]
+    out["Phi_relaxed"] = _num(res.final.get("Phi"))
+    st = row["stability"] or {}
+    out.update(iterations=row["iterations"], iterations_fine=row["iterations_fine"], saddles=row["saddles"],
+               mode_l=(st.get("mode") or {}).get("l", -1), gradient_norm=res.gnorm, volume_error=res.volume_error)
+    from ..mesh.descriptors import left_family
+
+    out["left_family"] = bool(left_family(fx["descriptors"], row["descriptors"])
+                              or row["status"] in ("left_family", "unbounded"))
+    for d in DESCRIPTORS:
+        out[d] = row["descriptors"][d]
+    out["H_edge_global"] = row["descriptors"]["H_edge"]
+    out["message"] = " ".join(str(row["message"]).split())
+    return out
+
+
+def _failed_row(task, exc):
+    out = {c: math.nan for c in COLUMNS}
+    out.update(point=task["point"], r=task["r"], gamma=task["gamma"], template=task["template"], status="failed",
+               vertices=0, vertices_fine=0, iterations=0, iterations_fine=0, saddles=0, mode_l=-1, left_family=False,
+               flags="", message=" ".join(f"{type(exc).__name__}: {exc}".split()))
+    out["class"] = ""
+    return out
+
+
 def run_task(task):
-    """Relax one template at one grid point (runs in a worker; writes nothing).
+    """Resolve one template at one grid point (runs in a worker; writes nothing).
 
     Returns
     -------
     dict
         ``row`` (the CSV row as a dict), ``seconds``, ``vertices``, ``faces``
-        and ``fields`` (per-vertex arrays of the relaxed mesh).
+        and ``fields`` (per-vertex arrays of the last relaxed mesh; None when
+        the task failed), ``message``.
     """
     import numba
 
     from ..mesh import geometry as geo
-    from ..optimize.minimize import RelaxOptions, relax_droplet
-    from shapes.templates import make_template
+    from ..mesh.base import MeshError
+    from ..optimize.minimize import RelaxOptions
+    from .resolved import ResolveOptions, resolved_minimum
 
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
+    t0 = time.perf_counter()
     try:
-        t0 = time.perf_counter()
-        tpl = make_template(task["template"], n_vertices=task["vertices"], core=task["core"])
         params = Parameters(task["r"], task["gamma"], task["upsilon"], task["pi"])
-        res = relax_droplet(tpl.mesh.vertices, tpl.mesh.faces, tpl.defects, tpl.defect_vertices, params,
-                            RelaxOptions(max_iter=task["max_iter"], gtol=task["tol"]))
+        row = resolved_minimum(task["template"], params,
+                               ResolveOptions(vertices=task["vertices"], max_vertices=task["max_vertices"],
+                                              target=task["target"], core=task["core"]),
+                               RelaxOptions(max_iter=task["max_iter"]))
+    except (MeshError, np.linalg.LinAlgError, FloatingPointError, ArithmeticError, RuntimeError) as exc:
+        # a numerical failure of one task is a row (named, deterministic), not a lost sweep
+        log.warning("task %s %s failed: %s", task["point"], task["template"], exc)
+        return {"row": _failed_row(task, exc), "seconds": time.perf_counter() - t0, "vertices": None,
+                "faces": None, "fields": None, "message": str(exc)}
     finally:
         numba.set_num_threads(threads)   # a serial sweep runs in the caller's process: leave it as found
-    from ..mesh.descriptors import left_family
-
-    row = {"point": task["point"], "r": task["r"], "gamma": task["gamma"], "template": task["template"],
-           "status": res.status, "class": res.final["family"],
-           "left_family": bool(left_family(res.initial["descriptors"], res.final["descriptors"])
-                               or res.status in ("left_family", "unbounded")),
-           "iterations": res.nit, "evaluations": res.nfev, "E_fixed": res.initial["E"]}
-    for t in TERMS:
-        row[f"{t}_fixed"] = res.initial[t]
-    row["E_relaxed"] = res.fun
-    for t in TERMS:
-        row[f"{t}_relaxed"] = res.final[t]
-    row.update(Phi_fixed=res.initial["Phi"], Phi_relaxed=res.final["Phi"], volume_error=res.volume_error,
-               gradient_norm=res.gnorm, vertices_final=len(res.x))
-    for d in DESCRIPTORS:
-        row[d] = res.final["descriptors"][d]
+    res = row["result"]
     A = geo.mixed_voronoi_areas(res.x, res.faces)
     fields = {"H": geo.mean_curvature(res.x, res.faces, areas=A), "K": geo.angle_deficit(res.x, res.faces) / A,
               "area": A}
-    return {"row": row, "seconds": time.perf_counter() - t0, "vertices": res.x, "faces": res.faces,
-            "fields": fields, "message": res.message}
+    return {"row": task_row(task, row), "seconds": time.perf_counter() - t0, "vertices": res.x, "faces": res.faces,
+            "fields": fields, "message": row["message"]}
 
 
 def _fmt(v):
@@ -228,7 +292,8 @@ def _fmt(v):
     return str(v)
 
 
-def _csv_line(row):
+def csv_line(row):
+    """One results.csv line (floats as ``repr``, booleans as 0/1)."""
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow([_fmt(row[c]) for c in COLUMNS])
     return buf.getvalue()
@@ -288,7 +353,7 @@ def _prepare_folder(cfg: SweepConfig):
         for row in read_results(results):
             done.add(_key(row["point"], row["template"]))
     else:
-        _append(results, _csv_line({c: c for c in COLUMNS}))
+        _append(results, csv_line({c: c for c in COLUMNS}))
     if not (out / "timings.csv").exists():
         _append(out / "timings.csv", "point,template,seconds\n")
     return out, done
@@ -373,9 +438,10 @@ def run_sweep(cfg: SweepConfig, progress=None):
             while nxt in pending:
                 r = pending.pop(nxt)
                 row = r["row"]
-                write_vtu(out / "meshes" / f"{row['template']}_{int(row['point']):04d}.vtu", r["vertices"],
-                          r["faces"], r["fields"], overwrite=True)
-                _append(out / "results.csv", _csv_line(row))
+                if r["vertices"] is not None:
+                    write_vtu(out / "meshes" / f"{row['template']}_{int(row['point']):04d}.vtu", r["vertices"],
+                              r["faces"], r["fields"], overwrite=True)
+                _append(out / "results.csv", csv_line(row))
                 _append(out / "timings.csv", f"{row['point']},{row['template']},{r['seconds']:.3f}\n")
                 written += 1
                 nxt += 1
