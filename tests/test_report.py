@@ -146,3 +146,17 @@ def test_report_and_figures_without_font_warnings(tmp_path, caplog):
     assert "| `under_resolved` | 3 |" in text
     for f in ("relaxed_phase.png", "relaxed_gain.png"):
         assert (out / f).stat().st_size > 10_000
+
+
+def test_error_bar_check_names_minima_above_their_template(tmp_path):
+    from relax.workflows.report import consistency
+
+    assert consistency(summarise(sweep_a(tmp_path))) == []
+    rows = [_row(0, 1.0, 0.1, "sphere", "minimum", E=-8.0, err=0.5, E_fixed=-9.0),    # 1.0 above, bar 0.5
+            _row(0, 1.0, 0.1, "icosahedron", "minimum", "sphere-like", E=-9.9, err=0.01, E_fixed=-5.0),
+            _row(0, 1.0, 0.1, "platelet", "saddle", "platelet", E_fixed=20.0)]
+    for p, (r, g) in enumerate(((1.0, 0.5), (10.0, 0.1), (10.0, 0.5), (20.0, 0.1), (20.0, 0.5)), start=1):
+        rows += _escapes(p, r, g)
+    bad = consistency(summarise(_write(tmp_path / "c", rows)))
+    assert [(b["template"], b["r"], b["gamma"]) for b in bad] == [("sphere", 1.0, 0.1)]
+    assert bad[0]["excess"] == pytest.approx(1.0)

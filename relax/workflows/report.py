@@ -43,7 +43,7 @@ import numpy as np
 
 from .sweep import TEMPLATES, read_results
 
-__all__ = ["summarise", "write_report", "answer_paragraph", "resolution_limit", "save_fixed_tables",
+__all__ = ["summarise", "write_report", "answer_paragraph", "resolution_limit", "consistency", "save_fixed_tables",
            "load_fixed_tables", "plot_relaxed_phase", "plot_relaxed_gain", "FIGURES"]
 
 FIGURES = ("relaxed_phase.png", "relaxed_gain.png")
@@ -281,6 +281,54 @@ def _outcome_text(o):
     return f"{o['template']}: {o['status']}{extra}"
 
 
+def _keep(n):
+    return "keeps" if n == 1 else "keep"
+
+
+def consistency(s):
+    """Certified minima that lie above the template they started from by more than their error bar.
+
+    Relaxation only lowers the energy, at every resolution, so in the continuum limit a minimum
+    reached from a template lies below it: ``E_extrapolated − E_fixed > E_error`` means the error bar
+    is too small (the two levels are not in the asymptotic regime, or the fine level's mesh, a
+    subdivided relaxed coarse mesh, has a larger discretisation error than the template's own mesh).
+    Meaningful when E_fixed is resolved (a fine fixed table); with the coarse E_fixed it mixes two
+    resolutions.
+
+    Returns
+    -------
+    list of dict: r, gamma, template, excess (E_extrapolated − E_fixed), E_error
+    """
+    bad = []
+    for p in s["points"]:
+        for o in p["outcomes"].values():
+            if o["status"] == "minimum" and math.isfinite(o["E_fixed_ref"]):
+                ex = o["E"] - o["E_fixed_ref"]
+                if ex > _nz(o["E_error"]):
+                    bad.append({"r": p["r"], "gamma": p["gamma"], "template": o["template"], "excess": ex,
+                                "E_error": o["E_error"]})
+    return bad
+
+
+def consistency_text(s):
+    bad = consistency(s)
+    n = sum(o["status"] == "minimum" for p in s["points"] for o in p["outcomes"].values())
+    if not n:
+        return ""
+    head = (f"**Check of the error bars.** A minimum reached by relaxing a template lies below that template in the "
+            f"continuum limit; against {s['fixed_source']}, ")
+    if not bad:
+        return head + f"all {n} certified minima do, within their error bars."
+    return (head + f"{len(bad)} of {n} certified minima lie above it by more than their error bar E_error: "
+            + "; ".join(f"{b['template']} at ({b['r']:.3g}, {b['gamma']:.3g}) by {b['excess']:.3g} "
+                        f"(E_error {b['E_error']:.2g})" for b in bad)
+            + ". There the error bar underestimates the discretisation error (the two levels are not yet in the "
+              "asymptotic regime, or the fine level, a subdivided relaxed coarse mesh, carries a larger error than "
+              "the template's own mesh), so energy differences between families smaller than that excess are not "
+              "resolved." + ("" if s["tables"] is not None else
+                             " (Here E_fixed is the coarse template: the check mixes two resolutions.)"))
+
+
 def answer_paragraph(s):
     """The answer, written from the data: where the fixed-template winner is also the lowest
     certified minimum, where it is not, and where no template family keeps a minimum."""
@@ -292,8 +340,9 @@ def answer_paragraph(s):
     differ = [p for p in pts if p["verdict"] == "differ"]
     none = [p for p in pts if p["verdict"] == "none"]
     src = s["fixed_source"]
-    L = [f"Of the {len(pts)} grid points, {a['with_minimum']} keep at least one certified, resolved minimum "
-         f"(status `minimum`) and {len(none)} keep none. The fixed-template winner is taken from {src}."]
+    L = [f"Of the {len(pts)} grid points, {a['with_minimum']} {_keep(a['with_minimum'])} at least one certified, "
+         f"resolved minimum (status `minimum`) and {len(none)} {_keep(len(none))} none. The fixed-template winner is "
+         f"taken from {src}."]
     if agree:
         L.append(f"**The fixed-template winner is also the lowest certified minimum** at {len(agree)} point"
                  f"{'s' if len(agree) != 1 else ''}: " + "; ".join(
@@ -305,11 +354,11 @@ def answer_paragraph(s):
         L.append(f"**It is not** at {len(differ)} point{'s' if len(differ) != 1 else ''}: " + "; ".join(
             f"{_pt(p['r'], p['gamma'])}, fixed winner {p['fixed_winner']}, lowest certified minimum "
             f"{p['lowest']['shape']} (from the {p['lowest']['template']} template, E = {p['lowest']['E']:.5g} ± "
-            f"{p['lowest']['E_error']:.2g})"
+            f"{p['lowest']['E_error']:.2g}" + ("" if p["decided"] else ", not decided within the error bars") + ")"
             + (f"; the {p['fixed_winner']} family keeps no certified minimum there"
                if p["fixed_winner"] not in p["minima"] else
                f"; the {p['fixed_winner']} minimum lies at E = {p['minima'][p['fixed_winner']]['E']:.5g}")
-            + ("" if p["decided"] else " (not decided within the error bars)") for p in differ) + ".")
+            for p in differ) + ".")
     else:
         L.append("There is no point where a certified minimum of another family undercuts the fixed-template winner.")
     if none:
@@ -509,7 +558,7 @@ def plot_relaxed_gain(s, path, fixed_label=None):
     handles.append(Line2D([], [], marker=".", ls="", ms=3, color="0.55", label="same mesh, coarse level"))
     fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=6, handlelength=1.2, columnspacing=0.8)
     fig.suptitle(r"certified minima: $\Delta\mathcal{E} = \mathcal{E}_{\mathrm{extrapolated}} - "
-                 r"\mathcal{E}_{\mathrm{fixed}}$" + f" ({fixed_label or 'fixed: ' + str(cfg['vertices']) + ' v'})",
+                 r"\mathcal{E}_{\mathrm{fixed}}$" + f"\n({fixed_label or 'fixed: ' + str(cfg['vertices']) + ' v'})",
                  fontsize=6.5)
     fig.savefig(path, dpi=300)
     return fig
@@ -719,6 +768,7 @@ def write_report(out, tables=None, table_label=None, wall_seconds=None, title=No
              "![relaxed minus fixed](relaxed_gain.png)", "",
              f"Figure: E_extrapolated − E_fixed of every certified minimum with its error bar E_error (fixed: "
              f"{s['fixed_source']}); grey dots: the same-mesh difference at the coarse level.", "",
+             consistency_text(s), "",
              "## Where resolution stops it", "", resolution_text(s), "",
              "## Rows by status", ""] + status_table(s) + [
              "", "## Per-task times", ""] + timing_table(s, out) + [
