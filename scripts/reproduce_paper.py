@@ -1,9 +1,10 @@
 #!/usr/bin/env python
-"""Reproduce the paper and test it by free relaxation: every figure and one report.md.
+"""Reproduce the paper and draw the relaxed phase diagram from certified minima: every figure, one report.md.
 
-    python scripts/reproduce_paper.py --quick --out out/quick     # coarse meshes, small grid: minutes
-    python scripts/reproduce_paper.py --out out/full              # the documented default
+    python scripts/reproduce_paper.py --quick --out out/quick     # coarse meshes, 3 x 3 grid
+    python scripts/reproduce_paper.py --out out/full              # the documented default (6 x 6 + gravity slice)
 
+Grids, resolutions and the vertex budget are set in one place: relax.workflows.reproduce.settings.
 Rerunning the command on the same folder finishes an interrupted job.
 """
 from __future__ import annotations
@@ -19,19 +20,22 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1], epilog=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--quick", action="store_true", help="coarse meshes and a 3 x 3 sweep (a few minutes)")
-    p.add_argument("--workers", type=int, default=0, help="processes for the sweep (default: all cores)")
+    p.add_argument("--quick", action="store_true", help="coarse meshes and a 3 x 3 sweep")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for the sweeps (default 2; 0: all cores; 1: serial)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
-    if args.workers < 0:
+    if args.workers is not None and args.workers < 0:
         raise SystemExit("error: --workers must be >= 0")
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    s = settings(args.quick)
+    s = settings(args.quick, args.workers)
     print(f"settings: {s}", file=sys.stderr)
-    info = reproduce(args.out, quick=args.quick, workers=args.workers)
-    print(f"done in {info['seconds'] / 60:.1f} min: relaxations {info['relaxed']}, sweep agreement "
-          f"{100 * info['agreement']:.0f} %; report: {args.out}/report.md")
+    info = reproduce(args.out, job=s, quick=args.quick)
+    a = info["sweeps"]["main"]["agreement"]
+    print(f"done in {info['seconds'] / 60:.1f} min: rows {info['sweeps']['main']['statuses']}; lowest certified "
+          f"minimum = fixed winner at {a['agree']} of {a['with_minimum']} points with a minimum; "
+          f"report: {args.out}/report.md")
     return 0
 
 
