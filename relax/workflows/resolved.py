@@ -19,6 +19,20 @@ that can be trusted, or a named reason why not:
    ``E_error = |E_ext − E_f|`` is its error bar (the correction itself: the
    fine value's error estimate, larger than the extrapolated value's).
 
+Sinks.  The screening sinks (charge-free points at the faces' centres,
+``q = 0`` in :class:`relax.mesh.defects.Defects`) are snapped to the nearest
+template vertex at the coarse level, up to about half an edge (0.08 R at
+642 vertices) from where the model puts them.  Carried to the finer levels
+on that vertex, the error stays and the resolution study converges to
+another problem: on the sphere at r = 1, Γ = 0.02, Υ = 4 the chain 642 ->
+2562 -> 10242 gives E_S = 0.0098, 0.0072, 0.0068 against 0.0100, 0.0044,
+0.0031 (0.0028 at 40,962) for templates built at each resolution, and the
+relaxed energy rises with refinement, above the fixed template.  So after
+every refinement each sink is re-snapped to the vertex nearest its nominal
+direction from the volume centroid (``ResolveOptions.resnap_sinks``; the
+disclinations stay on their vertices): the same chain then gives E_S =
+0.0098, 0.0037, 0.0029.
+
 Statuses of a row: the relaxer's (:data:`relax.optimize.STATUSES`) of the
 level that ended the study, or ``under_resolved`` (a minimum whose H_edge
 stays above the target within the vertex budget: never reported as a
@@ -41,7 +55,7 @@ from ..energy.total import TERMS, Parameters
 from ..mesh.refine import refine_adaptive, resolution_metric, uniform_refine
 from ..optimize import RelaxOptions, relax_droplet
 
-__all__ = ["ResolveOptions", "ORDERS", "resolved_minimum", "extrapolate", "ROW_KEYS"]
+__all__ = ["ResolveOptions", "ORDERS", "resolved_minimum", "extrapolate", "resnap_sinks", "ROW_KEYS"]
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +87,9 @@ class ResolveOptions:
         Compute the fine level (the resolution study); off: one level only.
     refine_passes : int
         Adaptive refinements (each followed by a relaxation) per level at most.
+    resnap_sinks : bool
+        After each refinement, put every sink on the vertex nearest its nominal direction (module
+        docstring); off: sinks stay on the coarse template's vertices.
     """
 
     vertices: int = 642
@@ -81,6 +98,7 @@ class ResolveOptions:
     core: float = 0.04
     fine: bool = True
     refine_passes: int = 3
+    resnap_sinks: bool = True
 
     def __post_init__(self):
         for k in ("vertices", "max_vertices", "refine_passes"):
@@ -105,6 +123,31 @@ def extrapolate(E_coarse, E_fine, h_coarse, h_fine, order):
     return float(ext), float(abs(ext - E_fine))
 
 
+def resnap_sinks(defects, vertices, faces, defect_vertices):
+    """Defect vertices with every sink (``q == 0``) moved to the vertex nearest its nominal direction.
+
+    Directions are taken from the volume centroid of the mesh.  Disclinations keep their vertices;
+    if a sink would land on a vertex that another defect holds, the input is returned unchanged.
+    """
+    from ..mesh.defects import snap_to_vertices
+
+    dv = np.asarray(defect_vertices, dtype=np.int64)
+    sinks = np.flatnonzero(np.asarray(defects.q) == 0)
+    if sinks.size == 0:
+        return dv
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    tv = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    centre = (tv @ (a + b + c)) / (4.0 * tv.sum())
+    out = dv.copy()
+    out[sinks] = snap_to_vertices(np.asarray(defects.positions)[sinks], V, center=centre)
+    if len(np.unique(out)) < len(out):
+        log.warning("re-snapping the sinks would put two defects on one vertex; sinks left where they were")
+        return dv
+    return out
+
+
 def _mean_edge(V, F):
     return float(np.mean(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)))
 
@@ -121,7 +164,7 @@ class _Level:
     initial: dict | None = None     # the record of the level's starting mesh, unrelaxed
 
 
-def _relax_level(V, F, dv, defects, params, ropts, budget, target, passes, wall):
+def _relax_level(V, F, dv, defects, params, ropts, budget, target, passes, wall, resnap=False):
     """Relax, and refine-and-relax while a minimum is under-resolved (within ``budget`` vertices)."""
     res = relax_droplet(V, F, defects, dv, params, ropts)
     lv = _Level(res, resolution_metric(res.x, res.faces).H_edge_local, len(res.x), initial=res.initial)
@@ -137,7 +180,8 @@ def _relax_level(V, F, dv, defects, params, ropts, budget, target, passes, wall)
             lv.messages.append(rr.message)
             break
         lv.refinements += 1
-        res = relax_droplet(rr.vertices, rr.faces, defects, rr.protected, params, ropts)
+        dv_new = resnap_sinks(defects, rr.vertices, rr.faces, rr.protected) if resnap else rr.protected
+        res = relax_droplet(rr.vertices, rr.faces, defects, dv_new, params, ropts)
         lv.res, lv.h_edge, lv.n_vertices = res, resolution_metric(res.x, res.faces).H_edge_local, len(res.x)
         lv.iterations += res.nit
         lv.seconds += res.seconds
@@ -179,7 +223,7 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
     wall = params.pi > 0
     budget_c = o.max_vertices // 4 if o.fine else o.max_vertices
     c = _relax_level(np.array(tpl.mesh.vertices), np.array(tpl.mesh.faces), np.array(tpl.defect_vertices),
-                     defects, params, ro, budget_c, o.target, o.refine_passes, wall)
+                     defects, params, ro, budget_c, o.target, o.refine_passes, wall, o.resnap_sinks)
     rc = c.res
     row = {"status": rc.status, "lambda_min": _lmin(rc), "E_relaxed": float(rc.fun), "E_relaxed_fine": math.nan,
            "E_extrapolated": math.nan, "E_error": math.nan, "vertices": c.n_vertices, "vertices_fine": 0,
@@ -195,8 +239,9 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
         row["seconds"] = time.perf_counter() - t0
         return row
     ur = uniform_refine(rc.x, rc.faces, rc.defect_vertices, wall_z=float(rc.x[:, 2].max()) if wall else None)
-    f = _relax_level(ur.vertices, ur.faces, ur.protected, defects, params, ro, o.max_vertices, o.target,
-                     o.refine_passes, wall)
+    dv_fine = resnap_sinks(defects, ur.vertices, ur.faces, ur.protected) if o.resnap_sinks else ur.protected
+    f = _relax_level(ur.vertices, ur.faces, dv_fine, defects, params, ro, o.max_vertices, o.target,
+                     o.refine_passes, wall, o.resnap_sinks)
     rf = f.res
     flags = []
     if rf.final["family"] != rc.final["family"]:
