@@ -398,6 +398,17 @@ def _gamma_log(gammas):
     return bool(len(g) > 2 and g[0] > 0 and g[-1] / g[0] >= 10)
 
 
+def _grid_ticks(axis, values):
+    """Major ticks at the grid's values, labelled plainly (no 6×10⁰ on short log axes)."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter, NullLocator
+
+    v = sorted(set(float(x) for x in values))
+    axis.set_major_locator(FixedLocator(v))
+    axis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:.3g}"))
+    axis.set_minor_locator(NullLocator())
+    axis.set_minor_formatter(NullFormatter())
+
+
 def _boundaries(ax, table, cfg, r_lim, g_lim, **style):
     from ..phase import diagram as phase
 
@@ -461,6 +472,8 @@ def plot_relaxed_phase(s, path, paper_label="paper's Table 1", ours_label=None):
             ax.set_yscale("log")
         ax.set_xlim(re[0], re[-1])
         ax.set_ylim(ge[0], ge[-1])
+        _grid_ticks(ax.xaxis, cfg["r"])
+        _grid_ticks(ax.yaxis, cfg["gamma"])
         _boundaries(ax, paper_table(), cfg, (re[0], re[-1]), (ge[0], ge[-1]), color="k", lw=1.0, ls="-", zorder=2)
         if tables is not None:
             t = tables[conv]
@@ -551,6 +564,7 @@ def plot_relaxed_gain(s, path, fixed_label=None):
         ax.set_title(f"{t} template" + ("" if n else ": no certified minimum"), loc="left", fontsize=7, pad=2)
     re = _edges(cfg["r"], True)
     axes[-1].set_xlim(re[0], re[-1])
+    _grid_ticks(axes[-1].xaxis, cfg["r"])
     axes[-1].set_xlabel(r"droplet size $r = H_0 R$")
     handles = [Line2D([], [], marker="s", ls="", ms=4, color=col[g], label=rf"$\Gamma$ = {g:.3g}") for g in gv]
     handles += [Line2D([], [], marker=MARKERS[f], ls="", ms=3.4, mfc="0.7", mec="k", mew=0.3,
