@@ -207,8 +207,9 @@ def _on_grid(job_r, job_gamma, point):
     return None
 
 
-def _render_minima(out, folder, point):
-    """``relaxed_<template>.png``: the last relaxed mesh of each template at one point, coloured by H."""
+def _render_minima(out, folder, point, summary=None):
+    """``relaxed_<template>.png``: the last relaxed mesh of each template at one point, coloured by H
+    (the title names the row's status and class)."""
     import meshio
 
     from ..viz.render import render_field
@@ -223,8 +224,11 @@ def _render_minima(out, folder, point):
             m = meshio.read(src)
             H = np.asarray(m.point_data["H"], dtype=float)
             lim = float(np.percentile(np.abs(H), 99)) or 1.0
+            row = next((r for r in (summary or {}).get("rows", [])
+                        if int(r["point"]) == point and r["template"] == name), None)
+            what = f": {row['status']}, {row['class']}, {len(m.points)} v" if row else ", relaxed"
             render_field(png, m.points, m.cells_dict["triangle"], H, label="H (1/R)", cmap="coolwarm",
-                         clim=(-lim, lim), title=f"{name} template, relaxed", overwrite=True)
+                         clim=(-lim, lim), title=f"{name} template{what}", overwrite=True)
             done.append(name)
         except Exception as exc:  # a picture must not lose the job
             log.warning("could not render %s: %s", png, exc)
@@ -288,7 +292,8 @@ def reproduce(out, quick=False, workers=None, job=None):
     else:
         paper = None
     if paper is not None:
-        paper["renders"] = stage("relaxed renders", _render_minima, out, paper["folder"], paper["point"])
+        paper["renders"] = stage("relaxed renders", _render_minima, out, paper["folder"], paper["point"],
+                                 paper["summary"])
     seconds = time.perf_counter() - t0
     stages, seconds, reused = _job_times(out, s, stages, seconds, sweeps, prev, table_reused)
     _write_report(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reused)
