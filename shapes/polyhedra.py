@@ -15,7 +15,6 @@ face centroids.  Volumes are exactly ``4 pi / 3`` (R = 1) unless a scale is give
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 __all__ = ["icosahedron", "hexagonal_prism", "steiner_quantities", "prism_side_for_unit_volume"]
 
@@ -23,6 +22,8 @@ UNIT_VOLUME = 4.0 * np.pi / 3.0
 
 
 def _hull(points):
+    from scipy.spatial import ConvexHull    # here, not at import: scipy.spatial costs 0.5 s to import
+
     hull = ConvexHull(points)
     faces = hull.simplices.astype(np.int64)
     v = hull.points

@@ -64,6 +64,7 @@ fraction / smallest angle): 642: 7.5 % / 31 deg, 2,562: 2.9 % / 32 deg,
 """
 from __future__ import annotations
 
+import inspect
 import numbers
 from dataclasses import dataclass, field
 
@@ -72,9 +73,11 @@ import numpy as np
 from relax.mesh.defects import Defects, snap_to_vertices
 from relax.mesh.base import Mesh
 
-from . import rounding as rnd
 from .defects import DEFAULT_CORE, icosahedral_defects, platelet_defects
 from .polyhedra import UNIT_VOLUME, icosahedron as sharp_icosahedron, prism_side_for_unit_volume
+
+# The meshing module (numba kernels, scipy) is imported by the builders when they run, not here:
+# a template loaded from the disk cache (:func:`make_template`) needs neither.
 
 __all__ = [
     "Template",
@@ -187,6 +190,8 @@ def _finish(name, x, f, defects, meta):
     p = defects.positions / np.linalg.norm(defects.positions, axis=1)[:, None]
     w = mesh.vertices[idx]
     snap_dist = np.linalg.norm(w - np.einsum("ij,ij->i", w, p)[:, None] * p, axis=1)
+    from . import rounding as rnd
+
     q = rnd.mesh_quality(mesh.vertices, mesh.faces)
     meta = dict(meta)
     meta.update({
@@ -221,6 +226,8 @@ def sphere(n_vertices=10242, core=DEFAULT_CORE):
     -------
     Template
     """
+    from . import rounding as rnd
+
     n = _check_n(n_vertices)
     core = _check_core(core)
     u, f, level = rnd.sphere_points(n)
@@ -247,6 +254,8 @@ def icosahedron(n_vertices=10242, rounding=ICOSAHEDRON_ROUNDING, core=DEFAULT_CO
         to R = 1), ``edge`` (core edge), ``bounding_edge``, and the Steiner
         closed forms under ``steiner``.
     """
+    from . import rounding as rnd
+
     n = _check_n(n_vertices)
     core = _check_core(core)
     try:
@@ -287,6 +296,8 @@ def platelet(n_vertices=10242, rounding=PLATELET_ROUNDING, aspect=PLATELET_ASPEC
         of the sharp prism before (``*_before_scaling``) and after scaling,
         ``core_side``/``core_height`` and ``steiner``.
     """
+    from . import rounding as rnd
+
     n = _check_n(n_vertices)
     core = _check_core(core)
     try:
@@ -310,15 +321,65 @@ def platelet(n_vertices=10242, rounding=PLATELET_ROUNDING, aspect=PLATELET_ASPEC
 _BUILDERS = {"sphere": sphere, "icosahedron": icosahedron, "platelet": platelet}
 
 
-def make_template(name, **kw):
-    """Build template ``name`` ("sphere", "icosahedron" or "platelet") with keyword arguments."""
+def _cache_key(name, fn, kw):
+    """The construction arguments of ``fn(**kw)`` with defaults filled in, as plain numbers (the cache
+    key), or None when one of them is not a finite number (the builder then reports it)."""
+    bound = inspect.signature(fn).bind(**kw)
+    bound.apply_defaults()
+    args = {}
+    for k, v in bound.arguments.items():
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            return None
+        if k == "n_vertices":
+            try:
+                v = _check_n(v)
+            except TemplateError:
+                return None
+        else:
+            v = float(v)
+            if not np.isfinite(v):
+                return None
+        args[k] = v
+    return {"kind": "template", "builder": name, "args": args}
+
+
+def _pack(t):
+    arrays = {"vertices": t.mesh.vertices, "faces": t.mesh.faces, "defect_vertices": t.defect_vertices,
+              "defects_positions": t.defects.positions, "defects_q": t.defects.q,
+              "defects_q_off": t.defects.q_off, "defects_core": t.defects.core}
+    doc = {"name": t.name, "meta": t.meta, "mesh_meta": t.mesh.meta, "defects_meta": t.defects.meta,
+           "defects_check": t.defects.check}
+    return arrays, doc
+
+
+def _unpack(a, doc):
+    defects = Defects(a["defects_positions"], a["defects_q"], a["defects_q_off"], a["defects_core"],
+                      check=doc["defects_check"], meta=doc["defects_meta"])
+    mesh = Mesh(a["vertices"], a["faces"], validate=False, meta=doc["mesh_meta"])
+    return Template(doc["name"], mesh, defects, a["defect_vertices"], doc["meta"])
+
+
+def make_template(name, *, cache=None, **kw):
+    """Build template ``name`` ("sphere", "icosahedron" or "platelet") with keyword arguments.
+
+    The result is kept in a disk cache (:mod:`shapes.cache`) keyed by the shape, every
+    construction argument, the code version and the platform: the second request of the same
+    template, in any process, loads it (milliseconds) instead of building it (seconds), and the
+    loaded template is bit-identical to a fresh build.  ``cache=False`` builds afresh and leaves the
+    cache alone; ``DROPLET_RELAX_CACHE=off`` does so everywhere.
+    """
     if not isinstance(name, str) or name.lower() not in _BUILDERS:
         raise TemplateError(f"unknown template {name!r}; choose one of {', '.join(TEMPLATE_NAMES)}")
-    fn = _BUILDERS[name.lower()]
-    import inspect
-
+    name = name.lower()
+    fn = _BUILDERS[name]
     allowed = set(inspect.signature(fn).parameters)
     bad = sorted(set(kw) - allowed)
     if bad:
         raise TemplateError(f"template {name!r} takes {sorted(allowed)}, got unexpected {bad}")
-    return fn(**kw)
+    key = None if cache is False else _cache_key(name, fn, kw)
+    if key is None:
+        return fn(**kw)
+    from . import cache as _cache
+
+    label = f"{name}-{key['args']['n_vertices']}"
+    return _cache.get_or_build(label, key, lambda: fn(**kw), _pack, _unpack, enabled=cache)
