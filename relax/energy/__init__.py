@@ -8,4 +8,5 @@
 - :mod:`.volume` — the enclosed volume (the constraint)
 - :mod:`.fused` — all geometric terms in one pass (speed; tested against the above)
 - :mod:`.total` — E(r; Gamma, Upsilon, Pi) and the five numbers of a mesh at R = 1
+- :mod:`.terms` — the names TERMS and CONVENTIONS (light: the tables and phase algebra use them)
 """

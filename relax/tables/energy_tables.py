@@ -58,7 +58,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from relax.energy.total import TERMS
+from relax.energy.terms import TERMS
 from relax.tables.names import SHAPES
 
 __all__ = [
