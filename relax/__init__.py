@@ -9,6 +9,7 @@ Subpackages, in layers (each imports only the layers below it; ``tests/test_laye
 4. relax.phase (phase algebra, units, the Delta-gamma fit)
 5. relax.viz (figures, renders, fields)
 6. relax.workflows (one run, the sweep and its report, the main job, Evolver, CLI options)
+7. relax.cli (the ``droplet-relax`` command and the mains of ``scripts/``)
 
 This module imports none of them.
 """

@@ -1,104 +1,11 @@
 #!/usr/bin/env python
-"""Relax a droplet template (or any closed mesh with defects) under the full energy.
+"""Relax a droplet template (or any closed mesh with defects): ``droplet-relax relax``.
 
-    E = E_W - r E_H + (Gamma E_C + Upsilon E_S) r^2 + Pi E_G r^4      (energies in kappa, R = 1)
-
-at fixed volume, against the top wall.  Examples:
-
-    python scripts/relax_shape.py --shape icosahedron --vertices 2562 --r 0.5 --gamma 3 --out runs/ico2sphere
-    python scripts/relax_shape.py --mesh drop.vtu --defects drop_defects.csv --r 10 --gamma 0.33 --upsilon 4 --out runs/x
-    python scripts/relax_shape.py --config run.toml            # the same keys as the options, in TOML
-    python scripts/relax_shape.py --resume runs/ico2sphere     # continue a stopped run
-
-Writes into --out: config.json, checkpoint.npz (while running), snapshots/ and trajectory.pvd,
-and at the end final.vtu, final.png and summary.json.  Progress goes to stderr every few seconds
-(--quiet silences it); Ctrl-C or SIGTERM writes a checkpoint and stops cleanly.
+The options and the code are in :mod:`relax.cli.relax_shape`; ``--help`` lists them.
 """
-from __future__ import annotations
-
-import argparse
-import json
-import logging
 import sys
-from pathlib import Path
 
-from relax.mesh.defects import DefectError
-from relax.mesh import MeshError
-from relax.workflows.runner import ConfigError, RunConfig, load_config_file, run_relaxation
-
-KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "max_iter", "tol",
-        "out", "checkpoint_every", "snapshot_every", "segment")
-
-
-def build_parser():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[1], epilog=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    src = p.add_argument_group("what to relax")
-    src.add_argument("--shape", help="template: sphere, icosahedron or platelet")
-    src.add_argument("--vertices", type=int, help="template resolution (default 2562)")
-    src.add_argument("--mesh", help="a closed triangle mesh file instead of a template")
-    src.add_argument("--defects", help="defect file for --mesh (authors' format or our CSV); "
-                                       "default: the icosahedral layout")
-    phys = p.add_argument_group("physics (dimensionless)")
-    phys.add_argument("--r", type=float, help="size r = H0 R")
-    phys.add_argument("--gamma", type=float, help="Gamma = gamma / (kappa H0^2)")
-    phys.add_argument("--upsilon", type=float, help="Upsilon = Y / (kappa H0^2) (default 0)")
-    phys.add_argument("--pi", type=float, help="Pi = g drho / (kappa H0^4) (default 0)")
-    phys.add_argument("--core", type=float, help="defect core size in units of R (default 0.04; 0 = point charges)")
-    run = p.add_argument_group("run")
-    run.add_argument("--max-iter", dest="max_iter", type=int, help="iteration cap (default 3000)")
-    run.add_argument("--tol", type=float, help="force-density tolerance, kappa/R^3 (default 1e-4)")
-    run.add_argument("--segment", type=int, help="iterations between mesh checks/upkeep (default 100)")
-    run.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, help="default 50 iterations")
-    run.add_argument("--snapshot-every", dest="snapshot_every", type=int, help="default 100 iterations")
-    run.add_argument("--out", help="output folder (must not hold another run)")
-    run.add_argument("--config", help="TOML (or JSON) file with the same keys")
-    run.add_argument("--resume", metavar="DIR", help="continue the stopped run in DIR")
-    run.add_argument("--no-render", action="store_true", help="skip final.png")
-    run.add_argument("--quiet", action="store_true", help="no progress lines")
-    return p
-
-
-def main(argv=None):
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    try:
-        if args.resume:
-            cfg_file = Path(args.resume) / "config.json"
-            if not cfg_file.is_file():
-                raise ConfigError(f"nothing to resume in {args.resume}: no config.json")
-            d = json.loads(cfg_file.read_text())
-            d.pop("fingerprint", None)
-            d["out"] = args.resume
-            given = {k: getattr(args, k) for k in KEYS if getattr(args, k, None) is not None and k != "out"}
-            clash = {k: v for k, v in given.items() if d.get(k) != v}
-            if clash:
-                raise ConfigError(f"--resume continues the saved run; these options differ from it: {clash}")
-            config = RunConfig.from_dict(d)
-            res, summary = run_relaxation(config, resume=True)
-        else:
-            d = load_config_file(args.config) if args.config else {}
-            for k in KEYS:
-                if getattr(args, k, None) is not None:
-                    d[k] = getattr(args, k)
-            if args.no_render:
-                d["render"] = False
-            missing = [k for k in ("r", "gamma", "out") if k not in d]
-            if missing:
-                raise ConfigError(f"missing required options: {', '.join('--' + m for m in missing)}")
-            config = RunConfig.from_dict(d)
-            res, summary = run_relaxation(config)
-    except (ConfigError, MeshError, DefectError, FileExistsError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    f = summary["final"]
-    print(f"status: {summary['status']} — {summary['message']}")
-    print(f"E: {summary['initial']['E']:.6f} -> {f['E']:.6f}   iterations {summary['iterations']}, "
-          f"{summary['seconds']:.1f} s, volume error {summary['volume_error']:.1e}")
-    print(f"family: {summary['family']['initial']} -> {summary['family']['final']}; outputs in {config.out}")
-    return 0 if summary["status"] != "interrupted" else 3
-
+from relax.cli.relax_shape import main
 
 if __name__ == "__main__":
     sys.exit(main())

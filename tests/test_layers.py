@@ -9,6 +9,7 @@ Layers (a package may import lower layers only; two packages on the same layer a
     4  relax.phase
     5  relax.viz
     6  relax.workflows
+    7  relax.cli
 
 ``relax/__init__.py`` imports nothing from the package.  Every import counts: module level and inside
 functions, absolute and relative.  Inside one package modules may import each other, but the module
@@ -30,6 +31,7 @@ LAYERS = {
     "relax.phase": 4,
     "relax.viz": 5,
     "relax.workflows": 6,
+    "relax.cli": 7,
 }
 
 

@@ -1,0 +1,71 @@
+"""Layer 7: the command line.  ``droplet-relax <command> ...`` and the ``scripts/`` files.
+
+Every command is a module here with ``build_parser()`` and ``main(argv=None)``; ``scripts/*.py``
+are thin wrappers around the same ``main``.  A module imports only argparse and the standard
+library at import time and loads the library after the arguments are parsed, so ``--help`` and a
+wrong option cost a fraction of a second (no numpy, scipy, numba, matplotlib or pyvista).
+
+    droplet-relax relax --shape icosahedron --r 0.5 --gamma 3 --out runs/x   (scripts/relax_shape.py)
+    droplet-relax sweep ...           (scripts/validate_phase_diagram.py)
+    droplet-relax table1 ...          (scripts/table1.py)
+    droplet-relax reproduce ...       (scripts/reproduce_paper.py)
+    droplet-relax phase-diagram ...   (scripts/phase_diagram.py)
+    droplet-relax critical-sizes ...  (scripts/critical_sizes.py)
+    droplet-relax delta-gamma ...     (scripts/delta_gamma.py)
+    droplet-relax render ...          (scripts/render.py)
+"""
+from __future__ import annotations
+
+import sys
+
+__all__ = ["COMMANDS", "main"]
+
+#: command -> (module in relax.cli, script in scripts/, one line of help)
+COMMANDS = {
+    "relax": ("relax_shape", "relax_shape.py", "relax a template or a mesh under the full energy"),
+    "sweep": ("sweep", "validate_phase_diagram.py",
+              "relax all three templates on an (r, Gamma) grid and compare with the fixed-template diagram"),
+    "table1": ("table1", "table1.py", "Table 1 from the templates (or one mesh) beside the paper's values"),
+    "reproduce": ("reproduce", "reproduce_paper.py", "the main job: every figure, the relaxations, a sweep, report.md"),
+    "phase-diagram": ("phase_diagram", "phase_diagram.py", "the fixed-template (r, Gamma) phase diagram (Fig. 2d)"),
+    "critical-sizes": ("critical_sizes", "critical_sizes.py", "critical sizes for faceting and flattening (Fig. 3)"),
+    "delta-gamma": ("delta_gamma", "delta_gamma.py", "Delta-gamma(R): predict it, or fit Y and 1/H0 (Fig. 1f)"),
+    "render": ("render", "render.py", "off-screen PNGs of sigma^2 on the three templates (Fig. 2a-c)"),
+}
+
+
+def _usage() -> str:
+    from relax import __version__
+
+    width = max(map(len, COMMANDS))
+    lines = [f"usage: droplet-relax <command> [options]      (droplet-relax {__version__})", "",
+             "Faceting and flattening of emulsion droplets: template energies, phase diagram, free relaxation.",
+             "", "commands:"]
+    lines += [f"  {name:{width}s}  {text}" for name, (_, _, text) in COMMANDS.items()]
+    lines += ["", "droplet-relax <command> --help shows a command's options. Each command is also a script:",
+              "python scripts/<script> takes the same options (droplet-relax relax = scripts/relax_shape.py)."]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """Dispatch ``droplet-relax <command> ...`` to ``relax.cli.<module>.main``."""
+    import importlib
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        if len(argv) > 1 and argv[0] == "help" and argv[1] in COMMANDS:
+            argv = [argv[1], "--help"]
+        else:
+            print(_usage())
+            return 0 if argv else 2
+    if argv[0] == "--version":
+        from relax import __version__
+
+        print(f"droplet-relax {__version__}")
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"droplet-relax: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(f"relax.cli.{COMMANDS[name][0]}")
+    return module.main(rest, prog=f"droplet-relax {name}")

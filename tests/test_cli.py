@@ -1,0 +1,88 @@
+"""The command line: ``droplet-relax`` (relax.cli), its subcommands and the scripts/ wrappers."""
+import os
+import runpy
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import relax.cli as cli
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
+HEAVY = {"numpy", "scipy", "numba", "matplotlib", "pyvista", "vtk", "vtkmodules", "meshio"}
+
+
+def run(*argv, **kw):
+    return subprocess.run([sys.executable, *map(str, argv)], env=ENV, capture_output=True, text=True, **kw)
+
+
+def test_top_level_help_lists_every_command():
+    r = run("-m", "relax.cli", "--help")
+    assert r.returncode == 0, r.stderr
+    for name in cli.COMMANDS:
+        assert name in r.stdout
+    assert run("-m", "relax.cli").returncode == 2
+    bad = run("-m", "relax.cli", "no-such-command")
+    assert bad.returncode == 2 and "unknown command" in bad.stderr
+    v = run("-m", "relax.cli", "--version")
+    assert v.returncode == 0 and v.stdout.startswith("droplet-relax ")
+
+
+@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
+def test_every_subcommand_has_help(name):
+    r = run("-m", "relax.cli", name, "--help")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"usage: droplet-relax {name}")
+
+
+@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
+def test_scripts_are_wrappers_of_the_same_main(name):
+    module, script, _ = cli.COMMANDS[name]
+    ns = runpy.run_path(str(ROOT / "scripts" / script), run_name="not_main")
+    mod = __import__(f"relax.cli.{module}", fromlist=["main"])
+    assert ns["main"] is mod.main
+    r = run(ROOT / "scripts" / script, "--help")
+    assert r.returncode == 0 and r.stdout.startswith(f"usage: {script}")
+
+
+@pytest.mark.parametrize("name", sorted(set(cli.COMMANDS) - {"delta-gamma"}))
+def test_help_loads_no_numerics(name):
+    """--help parses before importing the library (delta-gamma shows physical defaults: numpy only)."""
+    code = ("import sys, relax.cli\n"
+            "try:\n"
+            f"    relax.cli.main([{name!r}, '--help'])\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            f"sys.stderr.write(repr(sorted({{m.split('.')[0] for m in sys.modules}} & set({sorted(HEAVY)!r}))))\n")
+    r = run("-c", code)
+    assert r.stderr.strip() == "[]"
+
+
+def test_in_process_dispatch(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["relax", "--help"])
+    assert e.value.code == 0
+    assert "usage: droplet-relax relax" in capsys.readouterr().out
+    assert cli.main(["table1", "--mesh", "/nonexistent/x.msh"]) == 2
+
+
+def test_entry_point_is_declared():
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert meta["project"]["scripts"]["droplet-relax"] == "relax.cli:main"
+    exe = shutil.which("droplet-relax")
+    if exe is None:
+        pytest.skip("droplet-relax is not installed in this environment (pip install -e .)")
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True, env=ENV)
+    assert r.returncode == 0 and "commands:" in r.stdout
+
+
+def test_help_defaults_match_the_library():
+    from relax.cli import table1
+    from relax.tables import table1 as lib
+
+    assert table1.DEFAULT_VERTICES == lib.DEFAULT_VERTICES
