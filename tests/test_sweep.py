@@ -115,3 +115,13 @@ def test_config_file_drives_the_sweep(tmp_path):
     assert r.returncode == 0, r.stderr
     rows = read_results(tmp_path / "c" / "results.csv")
     assert len(rows) == 1 and rows[0]["template"] == "sphere" and float(rows[0]["r"]) == 2.0
+
+
+def test_report_figures_log_no_font_substitution(serial, caplog):
+    """The figures' mathtext (calligraphic E) needs no fallback font: no 'Substituting symbol' lines."""
+    from relax.workflows.report import write_report
+
+    with caplog.at_level("DEBUG", logger="matplotlib"):
+        s = write_report(serial)
+    assert s["complete"]
+    assert not [r.getMessage() for r in caplog.records if "Substitut" in r.getMessage()]

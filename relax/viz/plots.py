@@ -34,6 +34,9 @@ __all__ = [
 #: Single-column width of a two-column journal page, inches.
 COLUMN_WIDTH_IN = 3.4
 _FORMATS = {".png", ".pdf", ".svg"}
+#: Computer Modern math (it has the calligraphic E of the energy terms; DejaVu Sans, the default,
+#: does not, and matplotlib then logs "Substituting symbol E from STIXNonUnicode" at INFO level)
+MATHTEXT = {"mathtext.fontset": "cm"}
 _STYLE = {
     "font.size": 8,
     "axes.labelsize": 8,
@@ -44,7 +47,7 @@ _STYLE = {
     "lines.linewidth": 1.2,
     "axes.linewidth": 0.6,
     "legend.frameon": False,
-    "mathtext.fontset": "cm",
+    **MATHTEXT,
 }
 #: Region colours: sphere, icosahedron (yellow, as in the paper), platelet.
 SHAPE_COLOURS = ("#cfe3f5", "#fbe38e", "#f4b6a6")

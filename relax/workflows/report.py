@@ -113,6 +113,8 @@ def write_report(out, tables=None, overwrite=True):
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
+    from ..viz.plots import MATHTEXT
+
     out = Path(out)
     s = summarise(out)
     cfg = s["config"]
@@ -129,61 +131,64 @@ def write_report(out, tables=None, overwrite=True):
     r_lim = _limits([p["r"] for p in pts] or cfg["r"], log=True)
     g_lim = _limits([p["gamma"] for p in pts] or cfg["gamma"])
 
-    # 1. phase diagrams with the relaxed winners
-    fig, axes = plt.subplots(1, 2, figsize=(7.0, 3.4), sharey=True, constrained_layout=True)
-    for ax, conv in zip(axes, ("paper", "signed")):
-        _background(ax, tables[conv], cfg["upsilon"], cfg["pi"], r_lim, g_lim)
+    # Computer Modern math: DejaVu Sans has no calligraphic E, and the fallback logs
+    # "Substituting symbol E from STIXNonUnicode" into every job's output
+    with matplotlib.rc_context(MATHTEXT):
+        # 1. phase diagrams with the relaxed winners
+        fig, axes = plt.subplots(1, 2, figsize=(7.0, 3.4), sharey=True, constrained_layout=True)
+        for ax, conv in zip(axes, ("paper", "signed")):
+            _background(ax, tables[conv], cfg["upsilon"], cfg["pi"], r_lim, g_lim)
+            for p in pts:
+                w = p["relaxed_winner"]
+                mk = "X" if p["relaxed_from"] in p["left"] else "o"
+                ax.scatter(p["r"], p["gamma"], s=46, marker=mk, color=MARKER_COLORS[w], edgecolor="black",
+                           linewidth=0.6, zorder=3)
+            ax.set_xlabel(r"droplet size $r = H_0 R$")
+            ax.set_title(f"fixed templates, $\\mathcal{{E}}_H$ {conv}", fontsize=9)
+        axes[0].set_ylabel(r"$\Gamma = \gamma/(\kappa H_0^2)$")
+        handles = [Patch(facecolor=COLORS[t], edgecolor="grey", label=f"{t} (fixed)") for t in TEMPLATES]
+        handles += [Line2D([], [], marker="o", ls="", color=MARKER_COLORS[t], markeredgecolor="black",
+                           label=f"relaxed winner: {t}") for t in TEMPLATES + ("other",)]
+        handles += [Line2D([], [], marker="X", ls="", color="grey", markeredgecolor="black",
+                           label="winner left its family")]
+        fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=7, frameon=False)
+        fig.suptitle(f"Relaxed winners on the fixed-template diagram ($\\Upsilon$ = {cfg['upsilon']:g}, "
+                     f"$\\Pi$ = {cfg['pi']:g}, {cfg['vertices']} vertices)", fontsize=9)
+        fig.savefig(out / "phase_relaxed.png", dpi=200)
+        plt.close(fig)
+
+        # 2. agreement map
+        fig, ax = plt.subplots(figsize=(3.6, 3.0), constrained_layout=True)
         for p in pts:
-            w = p["relaxed_winner"]
-            mk = "X" if p["relaxed_from"] in p["left"] else "o"
-            ax.scatter(p["r"], p["gamma"], s=46, marker=mk, color=MARKER_COLORS[w], edgecolor="black",
-                       linewidth=0.6, zorder=3)
-        ax.set_xlabel(r"droplet size $r = H_0 R$")
-        ax.set_title(f"fixed templates, $\\mathcal{{E}}_H$ {conv}", fontsize=9)
-    axes[0].set_ylabel(r"$\Gamma = \gamma/(\kappa H_0^2)$")
-    handles = [Patch(facecolor=COLORS[t], edgecolor="grey", label=f"{t} (fixed)") for t in TEMPLATES]
-    handles += [Line2D([], [], marker="o", ls="", color=MARKER_COLORS[t], markeredgecolor="black",
-                       label=f"relaxed winner: {t}") for t in TEMPLATES + ("other",)]
-    handles += [Line2D([], [], marker="X", ls="", color="grey", markeredgecolor="black",
-                       label="winner left its family")]
-    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=7, frameon=False)
-    fig.suptitle(f"Relaxed winners on the fixed-template diagram ($\\Upsilon$ = {cfg['upsilon']:g}, "
-                 f"$\\Pi$ = {cfg['pi']:g}, {cfg['vertices']} vertices)", fontsize=9)
-    fig.savefig(out / "phase_relaxed.png", dpi=200)
-    plt.close(fig)
-
-    # 2. agreement map
-    fig, ax = plt.subplots(figsize=(3.6, 3.0), constrained_layout=True)
-    for p in pts:
-        ax.scatter(p["r"], p["gamma"], s=70, marker="s", color="#4daf4a" if p["agree"] else "#e41a1c",
-                   edgecolor="black", linewidth=0.5)
-    ax.set_xscale("log")
-    ax.set_xlim(*r_lim)
-    ax.set_ylim(*g_lim)
-    ax.set_xlabel(r"$r = H_0 R$")
-    ax.set_ylabel(r"$\Gamma$")
-    ax.set_title(f"relaxed winner = fixed winner: {100 * s['agreement_fraction']:.0f} %", fontsize=9)
-    ax.legend(handles=[Patch(color="#4daf4a", label="agree"), Patch(color="#e41a1c", label="differ")],
-              fontsize=7, loc="best")
-    fig.savefig(out / "agreement.png", dpi=200)
-    plt.close(fig)
-
-    # 3. energy gain per template
-    fig, axes = plt.subplots(1, len(cfg["templates"]), figsize=(7.0, 2.6), constrained_layout=True, squeeze=False)
-    for ax, t in zip(axes[0], cfg["templates"]):
-        xs = [p["r"] for p in pts if t in p["gain"]]
-        ys = [p["gamma"] for p in pts if t in p["gain"]]
-        cs = [p["gain"][t] for p in pts if t in p["gain"]]
-        sc = ax.scatter(xs, ys, c=cs, s=80, marker="s", cmap="viridis_r", edgecolor="black", linewidth=0.4)
-        fig.colorbar(sc, ax=ax, label=r"$\mathcal{E}_{relaxed} - \mathcal{E}_{fixed}$ ($\kappa$)")
+            ax.scatter(p["r"], p["gamma"], s=70, marker="s", color="#4daf4a" if p["agree"] else "#e41a1c",
+                       edgecolor="black", linewidth=0.5)
         ax.set_xscale("log")
         ax.set_xlim(*r_lim)
         ax.set_ylim(*g_lim)
-        ax.set_title(t, fontsize=9)
-        ax.set_xlabel(r"$r$")
-    axes[0][0].set_ylabel(r"$\Gamma$")
-    fig.savefig(out / "gain.png", dpi=200)
-    plt.close(fig)
+        ax.set_xlabel(r"$r = H_0 R$")
+        ax.set_ylabel(r"$\Gamma$")
+        ax.set_title(f"relaxed winner = fixed winner: {100 * s['agreement_fraction']:.0f} %", fontsize=9)
+        ax.legend(handles=[Patch(color="#4daf4a", label="agree"), Patch(color="#e41a1c", label="differ")],
+                  fontsize=7, loc="best")
+        fig.savefig(out / "agreement.png", dpi=200)
+        plt.close(fig)
+
+        # 3. energy gain per template
+        fig, axes = plt.subplots(1, len(cfg["templates"]), figsize=(7.0, 2.6), constrained_layout=True, squeeze=False)
+        for ax, t in zip(axes[0], cfg["templates"]):
+            xs = [p["r"] for p in pts if t in p["gain"]]
+            ys = [p["gamma"] for p in pts if t in p["gain"]]
+            cs = [p["gain"][t] for p in pts if t in p["gain"]]
+            sc = ax.scatter(xs, ys, c=cs, s=80, marker="s", cmap="viridis_r", edgecolor="black", linewidth=0.4)
+            fig.colorbar(sc, ax=ax, label=r"$\mathcal{E}_{relaxed} - \mathcal{E}_{fixed}$ ($\kappa$)")
+            ax.set_xscale("log")
+            ax.set_xlim(*r_lim)
+            ax.set_ylim(*g_lim)
+            ax.set_title(t, fontsize=9)
+            ax.set_xlabel(r"$r$")
+        axes[0][0].set_ylabel(r"$\Gamma$")
+        fig.savefig(out / "gain.png", dpi=200)
+        plt.close(fig)
 
     # report.md
     lines = [f"# Validation sweep: does the fixed-template phase diagram survive relaxation?", "",
