@@ -157,3 +157,28 @@ def test_short_run_lowers_energy_towards_sphere():
     # the dumped surface is the one Evolver reported
     again = ev.evaluate_evolver_energy(res["vertices"], f, R_, GAMMA)
     assert again["energy"] == pytest.approx(res["energy"], rel=1e-10)
+
+
+def test_coarse_to_fine_script():
+    flat = ev.command_script()
+    assert "\nr\n" not in flat and "EVO_REFINE" not in flat
+    assert ev.command_script(refinements=0) == flat
+    two = ev.command_script(refinements=2, coarse_max_steps=7)
+    assert two.count("\nr\n") == 2 and two.count("hessian_seek;") == 3 and two.count("evo_k < 7") == 2
+    assert two.index("EVO_REFINE 1") < two.index("EVO_REFINE 2") < two.index("EVO_CONVERGED")
+    assert [ev.refined_vertex_count(642, k) for k in range(3)] == [642, 2562, 10242]
+    with pytest.raises(ValueError):
+        ev.command_script(refinements=-1)
+
+
+@needs_evolver
+def test_coarse_to_fine_run_refines_to_the_vertex_count():
+    v, f = _icosahedron_start(642)
+    res = ev.run_evolver(v, f, R_, GAMMA, max_steps=3, coarse_max_steps=3, gradient_steps=2, refinements=1,
+                         timeout=120)
+    assert res["vertices"].shape == (2562, 3) and res["faces"] is None
+    assert res["levels"] == [{"level": 1, "vertices": 2562}]
+    assert {h["level"] for h in res["history"]} == {0, 1}
+    assert res["steps"] == len([h for h in res["history"] if h["kind"] == "h" and h["level"] == 1]) >= 1
+    assert res["energy"] == pytest.approx(THREE_PI, rel=0.01)
+    assert res["volume"] == pytest.approx(ev.UNIT_VOLUME, rel=1e-6)

@@ -11,7 +11,9 @@ Evolver datafile, runs the ``evolver`` executable (Debian package
 ``evolver-nox``) on it with gradient and Hessian steps at fixed volume, and
 parses the final energy and vertex positions, so that the wall time and the
 minimum can be compared with :func:`relax.optimize.minimize.relax_droplet` on the same
-mesh.  The triangulation is never refined or remeshed.
+mesh.  The triangulation is never remeshed; with ``refinements > 0`` (:func:`command_script`) Evolver
+starts from a coarse mesh and refines it (``r``: every triangle into four) up to the final vertex
+count, relaxing each level before refining it: its usual coarse-to-fine protocol.
 
 Energy mapping
 --------------
@@ -64,7 +66,8 @@ import numpy as np
 from ..mesh.base import signed_volume
 
 __all__ = ["UNIT_VOLUME", "evolver_executable", "evolver_available", "evolver_energy_parameters",
-           "write_fe", "command_script", "run_evolver", "evaluate_evolver_energy", "EvolverError"]
+           "write_fe", "command_script", "refined_vertex_count", "run_evolver", "evaluate_evolver_energy",
+           "EvolverError"]
 
 logger = logging.getLogger(__name__)
 
@@ -233,8 +236,17 @@ def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
             "initial_volume": vol0, **par}
 
 
+def refined_vertex_count(n_vertices, refinements):
+    """Vertices of a closed triangulated surface after ``refinements`` Evolver ``r`` refinements
+    (each adds a vertex per edge: ``n -> 4 n - 6``)."""
+    n = int(n_vertices)
+    for _ in range(int(refinements)):
+        n = 4 * n - 6
+    return n
+
+
 def command_script(max_steps=200, tol=1e-8, gradient_steps=5, hessian_command="hessian_seek",
-                   hessian_normal=True, dump_vertices=True):
+                   hessian_normal=True, dump_vertices=True, refinements=0, coarse_max_steps=None):
     """Evolver command script: gradient steps, then Hessian steps to convergence.
 
     Every step prints a line ``EVO_STEP <kind> <k> <energy> [<hessian scale>]``.
@@ -243,6 +255,11 @@ def command_script(max_steps=200, tol=1e-8, gradient_steps=5, hessian_command="h
     ``max_steps`` Hessian steps.  Then the body volume, the area and, if
     requested, the vertex coordinates (``EVO_V id x y z``) are printed and
     Evolver exits.
+
+    With ``refinements > 0`` the run is coarse-to-fine: the same gradient and Hessian steps
+    (at most ``coarse_max_steps`` Hessian steps, default ``max_steps``) relax the starting mesh,
+    ``r`` refines it (``EVO_REFINE <level> <vertex count>``), and so on; the steps after the last
+    refinement are the ones counted above.
 
     Parameters
     ----------
@@ -265,6 +282,10 @@ def command_script(max_steps=200, tol=1e-8, gradient_steps=5, hessian_command="h
         with it on, the converged surface is stationary for normal motion
         only, its tangential vertex distribution being set by the ``g`` steps.
     dump_vertices : bool
+    refinements : int
+        ``r`` refinements, each after relaxing the current level (0: a fixed triangulation).
+    coarse_max_steps : int, optional
+        Hessian steps allowed on each level before a refinement (default ``max_steps``).
 
     Returns
     -------
@@ -274,10 +295,12 @@ def command_script(max_steps=200, tol=1e-8, gradient_steps=5, hessian_command="h
         raise ValueError(f"hessian_command must be 'hessian_seek' or 'hessian', got {hessian_command!r}")
     max_steps = int(max_steps)
     gradient_steps = int(gradient_steps)
+    refinements = int(refinements)
+    coarse_max_steps = max_steps if coarse_max_steps is None else int(coarse_max_steps)
     tol = float(tol)
-    if max_steps < 0 or gradient_steps < 0 or not tol >= 0:
-        raise ValueError("max_steps and gradient_steps must be >= 0 and tol >= 0")
-    if max_steps > 0 and gradient_steps < 1:
+    if max_steps < 0 or gradient_steps < 0 or coarse_max_steps < 0 or refinements < 0 or not tol >= 0:
+        raise ValueError("max_steps, coarse_max_steps, gradient_steps and refinements must be >= 0 and tol >= 0")
+    if max(max_steps, coarse_max_steps if refinements else 0) > 0 and gradient_steps < 1:
         raise ValueError("Hessian steps need gradient_steps >= 1: Evolver sets the volume "
                          "constraint's pressure in a 'g' step")
     lines = [
@@ -285,16 +308,24 @@ def command_script(max_steps=200, tol=1e-8, gradient_steps=5, hessian_command="h
         "hessian_normal " + ("on" if hessian_normal else "off"),
         "recalc",
         'printf "EVO_START %.17g\\n", total_energy',
-        "evo_k := 0",
-        f"while (evo_k < {gradient_steps}) do {{ g; evo_k := evo_k + 1; "
-        'printf "EVO_STEP g %d %.17g\\n", evo_k, total_energy }',
-        "evo_old := total_energy",
-        "evo_k := 0",
-        "evo_conv := 0",
-        f"while (evo_k < {max_steps} && evo_conv == 0) do {{ {hessian_command}; evo_k := evo_k + 1; "
-        'printf "EVO_STEP h %d %.17g %.17g\\n", evo_k, total_energy, last_hessian_scale; '
-        f"if (abs(total_energy - evo_old) <= {tol!r} * abs(total_energy) && last_hessian_scale != 0) "
-        "then evo_conv := 1; evo_old := total_energy }",
+    ]
+    for level in range(refinements + 1):
+        steps = max_steps if level == refinements else coarse_max_steps
+        lines += [
+            "evo_k := 0",
+            f"while (evo_k < {gradient_steps}) do {{ g; evo_k := evo_k + 1; "
+            'printf "EVO_STEP g %d %.17g\\n", evo_k, total_energy }',
+            "evo_old := total_energy",
+            "evo_k := 0",
+            "evo_conv := 0",
+            f"while (evo_k < {steps} && evo_conv == 0) do {{ {hessian_command}; evo_k := evo_k + 1; "
+            'printf "EVO_STEP h %d %.17g %.17g\\n", evo_k, total_energy, last_hessian_scale; '
+            f"if (abs(total_energy - evo_old) <= {tol!r} * abs(total_energy) && last_hessian_scale != 0) "
+            "then evo_conv := 1; evo_old := total_energy }",
+        ]
+        if level < refinements:
+            lines += ["r", f'printf "EVO_REFINE {level + 1} %d\\n", vertex_count']
+    lines += [
         "recalc",
         'printf "EVO_CONVERGED %d\\n", evo_conv',
         'printf "EVO_ENERGY %.17g\\n", total_energy',
@@ -311,8 +342,9 @@ def command_script(max_steps=200, tol=1e-8, gradient_steps=5, hessian_command="h
 
 def _parse(stdout, n_vertices):
     res = {"start": math.nan, "steps": [], "converged": False, "energy": math.nan, "bend": math.nan,
-           "area": math.nan, "volume": math.nan}
+           "area": math.nan, "volume": math.nan, "refinements": []}
     ids, xyz = [], []
+    level = 0
     for line in stdout.splitlines():
         m = _TAG.match(line)
         if not m:
@@ -322,10 +354,13 @@ def _parse(stdout, n_vertices):
             if tag == "START":
                 res["start"] = float(rest[0])
             elif tag == "STEP":
-                step = {"kind": rest[0], "k": int(rest[1]), "energy": float(rest[2])}
+                step = {"kind": rest[0], "k": int(rest[1]), "energy": float(rest[2]), "level": level}
                 if len(rest) > 3:
                     step["scale"] = float(rest[3])
                 res["steps"].append(step)
+            elif tag == "REFINE":
+                level = int(rest[0])
+                res["refinements"].append({"level": level, "vertices": int(rest[1])})
             elif tag == "CONVERGED":
                 res["converged"] = bool(int(rest[0]))
             elif tag in ("ENERGY", "BEND", "AREA", "VOLUME"):
@@ -369,8 +404,9 @@ def _run(fe_text_writer, script, timeout, executable):
 
 
 def run_evolver(vertices, faces, r, gamma, max_steps=200, tol=1e-8, timeout=600.0, gradient_steps=5,
-                hessian_command="hessian_seek", hessian_normal=True, volume=UNIT_VOLUME, executable=None):
-    """Minimise E with Surface Evolver at fixed volume and fixed triangulation.
+                hessian_command="hessian_seek", hessian_normal=True, volume=UNIT_VOLUME, executable=None,
+                refinements=0, coarse_max_steps=None):
+    """Minimise E with Surface Evolver at fixed volume, on a fixed or a refined triangulation.
 
     Parameters
     ----------
@@ -395,6 +431,12 @@ def run_evolver(vertices, faces, r, gamma, max_steps=200, tol=1e-8, timeout=600.
         Volume constraint (default ``4 pi / 3``).
     executable : str, optional
         Evolver binary; default :func:`evolver_executable`.
+    refinements : int
+        Coarse-to-fine: relax the given (coarse) mesh, refine it (``r``), relax, ... this many
+        times (see :func:`command_script`); the result then has
+        ``refined_vertex_count(len(vertices), refinements)`` vertices.
+    coarse_max_steps : int, optional
+        Hessian steps allowed per level before a refinement (default ``max_steps``).
 
     Returns
     -------
@@ -403,9 +445,10 @@ def run_evolver(vertices, faces, r, gamma, max_steps=200, tol=1e-8, timeout=600.
         ``start_energy``, ``bend`` (the quantity's value), ``area``,
         ``volume`` (final body volume), ``seconds`` (wall time of the Evolver
         process, including reading the datafile), ``steps`` (number of
-        Hessian steps), ``gradient_steps``, ``history`` (list of per-step
-        dicts ``kind, k, energy[, scale]``), ``vertices`` ((n, 3) float64,
-        final positions), ``converged`` (bool), ``command`` (argv list),
+        Hessian steps after the last refinement), ``gradient_steps``, ``history`` (list of per-step
+        dicts ``kind, k, energy, level[, scale]``), ``levels`` (the refinements: level and vertex
+        count), ``vertices`` ((n, 3) float64, final positions), ``faces`` (the final triangles
+        when refined: None, Evolver's are not read back), ``converged`` (bool), ``command`` (argv list),
         ``script`` (the command file), ``log`` (Evolver's stdout),
         ``stderr``, ``returncode``, and the datafile summary of :func:`write_fe`.
 
@@ -416,25 +459,27 @@ def run_evolver(vertices, faces, r, gamma, max_steps=200, tol=1e-8, timeout=600.
     """
     v, f = _check_mesh(vertices, faces)
     script = command_script(max_steps=max_steps, tol=tol, gradient_steps=gradient_steps,
-                            hessian_command=hessian_command, hessian_normal=hessian_normal)
+                            hessian_command=hessian_command, hessian_normal=hessian_normal,
+                            refinements=refinements, coarse_max_steps=coarse_max_steps)
     proc, seconds, info, argv = _run(lambda p: write_fe(p, v, f, r, gamma, volume=volume), script,
                                      timeout, executable)
     if proc.returncode != 0:
         tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-20:])
         raise EvolverError(f"Evolver exited with code {proc.returncode}:\n{tail}")
-    parsed = _parse(proc.stdout, len(v))
+    parsed = _parse(proc.stdout, refined_vertex_count(len(v), refinements))
     if parsed["vertices"] is None or not math.isfinite(parsed["energy"]):
         tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-20:])
         raise EvolverError(f"Evolver output lacks the final energy or vertices:\n{tail}")
-    hsteps = [s for s in parsed["steps"] if s["kind"] == "h"]
+    hsteps = [s for s in parsed["steps"] if s["kind"] == "h" and s["level"] == refinements]
     logger.info("evolver: E = %.12g after %d Hessian steps in %.3f s (converged %s)",
                 parsed["energy"], len(hsteps), seconds, parsed["converged"])
     return {
         **info,
         "energy": parsed["energy"], "start_energy": parsed["start"], "bend": parsed["bend"],
         "area": parsed["area"], "volume": parsed["volume"], "seconds": seconds, "steps": len(hsteps),
-        "gradient_steps": sum(1 for s in parsed["steps"] if s["kind"] == "g"),
-        "history": parsed["steps"], "vertices": parsed["vertices"], "converged": parsed["converged"],
+        "gradient_steps": sum(1 for s in parsed["steps"] if s["kind"] == "g" and s["level"] == refinements),
+        "history": parsed["steps"], "levels": parsed["refinements"], "vertices": parsed["vertices"],
+        "faces": None if refinements else f, "converged": parsed["converged"],
         "command": argv, "script": script, "log": proc.stdout, "stderr": proc.stderr,
         "returncode": proc.returncode,
     }
