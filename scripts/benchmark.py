@@ -34,6 +34,22 @@ one, and the ratio against a baseline measured in the same run:
 - ``import``: first import + first energy evaluation in a fresh interpreter,
   with a cold numba cache (empty NUMBA_CACHE_DIR) and with a warm one.
   Targets: < 30 s cold, < 3 s warm.
+- ``process2562``, ``process10242``: the WHOLE PROCESS of ``scripts/relax_shape.py --shape
+  icosahedron --vertices N --r 0.5 --gamma 3 --out <tmp>`` (final.png included) as a subprocess,
+  warm caches (numba, templates; one untimed run first), median of the repeats.  Baseline: Surface
+  Evolver's coarse-to-fine run of the same problem in the same benchmark run: the 642-vertex
+  template relaxed (g steps, then hessian_seek to convergence), refined (``r``) and relaxed again
+  up to N vertices, its whole process timed.  Printed: the time ratio ours / Evolver (issue 10's
+  targets: <= 0.5 at 2,562, <= 0.25 at 10,242), and the process minus its relaxation
+  (summary.json's ``seconds``) with and without the render (targets <= 2 s and <= 1 s).
+- ``startup``: warm ``scripts/relax_shape.py --help`` (target <= 0.3 s), ``python -c "import
+  relax"`` and ``"import shapes.templates"`` against a bare ``python -c pass``, each a fresh process.
+- ``templates``: the icosahedron template at 2,562, 10,242 and 40,962 vertices built afresh
+  (``make_template(..., cache=False)``, kernels compiled) against loaded from the template cache
+  (a temporary cache folder).
+- ``render``: ``relax.viz.render.render_field`` of H on the 2,562-vertex template, the first
+  picture of a process (VTK import and GL context included) and the later ones (median; target
+  well under 1 s).
 """
 from __future__ import annotations
 
@@ -361,8 +377,181 @@ def case_import(repeat):
             "target_s": 3.0, "cold": {"seconds": cold, "target_s": 30.0}}
 
 
+def _env():
+    """The environment of the timed subprocesses: this checkout first on the path."""
+    root = str(HERE.parent)
+    pp = os.environ.get("PYTHONPATH")
+    return dict(os.environ, PYTHONPATH=root + (os.pathsep + pp if pp else ""),
+                MPLBACKEND=os.environ.get("MPLBACKEND", "Agg"))
+
+
+def _wall(argv, env=None):
+    t0 = time.perf_counter()
+    p = subprocess.run(argv, env=env or _env(), capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(map(str, argv))} failed ({p.returncode}):\n{p.stderr[-2000:]}")
+    return dt, p
+
+
+def _summary_stats(ts):
+    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": len(ts)}
+
+
+def _process_case(n, repeat):
+    """Whole relax_shape.py processes at n vertices against Evolver's coarse-to-fine run."""
+    from relax.workflows.evolver import evolver_available, refined_vertex_count, run_evolver
+    from shapes.templates import make_template
+
+    script = HERE / "relax_shape.py"
+    reps = max(3, repeat // 2)
+    args = ["--shape", "icosahedron", "--vertices", str(n), "--r", "0.5", "--gamma", "3", "--quiet"]
+    with tempfile.TemporaryDirectory(prefix="bench_process_") as tmp:
+        def run(k, render=True):
+            out = Path(tmp) / f"run{k}{'' if render else '_nr'}"
+            dt, _ = _wall([sys.executable, str(script), *args, "--out", str(out)]
+                          + ([] if render else ["--no-render"]))
+            summ = json.loads((out / "summary.json").read_text())
+            if render and summ["outputs"]["png"] != "final.png":
+                raise RuntimeError("final.png was not written")
+            return dt, summ["seconds"], summ
+
+        run("warm")                                  # numba and template caches warm, not timed
+        with_png = [run(k) for k in range(reps)]
+        no_png = [run(k, render=False) for k in range(reps)]
+    whole = [w for w, _, _ in with_png]
+    rest = [w - s for w, s, _ in with_png]
+    rest_nr = [w - s for w, s, _ in no_png]
+    summ = with_png[0][2]
+    row = {"case": f"process{n}",
+           "what": f"whole process of scripts/relax_shape.py (icosahedron -> sphere, r = 0.5, Gamma = 3, {n} "
+                   f"vertices, final.png), warm caches, median of {reps}",
+           "ours": _summary_stats(whole), "target_s": None,
+           "minus_relaxation": {"with_render": _summary_stats(rest), "without_render": _summary_stats(rest_nr),
+                                "relaxation_s": statistics.median(s for _, s, _ in with_png),
+                                "targets_s": {"with_render": 2.0, "without_render": 1.0}},
+           "check": {"E": summ["final"]["E"], "status": summ["status"], "iterations": summ["iterations"]}}
+    notes = [f"process minus relaxation: {statistics.median(rest):.2f} s with the render (target <= 2 s), "
+             f"{statistics.median(rest_nr):.2f} s without (target <= 1 s); relaxation itself "
+             f"{row['minus_relaxation']['relaxation_s']:.2f} s"]
+    if evolver_available():
+        refinements = 0
+        while refined_vertex_count(642, refinements) < n:
+            refinements += 1
+        if refined_vertex_count(642, refinements) != n:
+            raise ValueError(f"{n} vertices is not 642 refined k times")
+        t = make_template("icosahedron", n_vertices=642)
+        v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+        evo = [run_evolver(v, f, 0.5, 3.0, refinements=refinements) for _ in range(reps)]
+        t_evo = _summary_stats([e["seconds"] for e in evo])
+        target = {2562: 0.5, 10242: 0.25}.get(n)
+        ratio = row["ours"]["median_s"] / t_evo["median_s"]
+        row.update(baseline=t_evo, ratio=t_evo["median_s"] / row["ours"]["median_s"],
+                   time_ratio_vs_evolver=ratio, target_time_ratio=target,
+                   baseline_what=(f"Surface Evolver coarse-to-fine, whole process: the 642-vertex template, "
+                                  f"{refinements} refinement(s) to {n} vertices, 5 g + hessian_seek to "
+                                  f"convergence (tol 1e-8) on every level"))
+        row["check"].update(E_evolver=evo[0]["energy"], evolver_converged=evo[0]["converged"])
+        notes.insert(0, f"time ratio ours / Evolver = {ratio:.2f}" + (f" (target <= {target})" if target else ""))
+    else:
+        row["baseline_what"] = "Surface Evolver not installed (apt-get install evolver-nox)"
+    row["notes"] = notes
+    return row
+
+
+def case_process2562(repeat):
+    return _process_case(2562, repeat)
+
+
+def case_process10242(repeat):
+    return _process_case(10242, repeat)
+
+
+def case_startup(repeat):
+    reps = max(5, repeat)
+    script = HERE / "relax_shape.py"
+    py = sys.executable
+
+    def med(argv):
+        _wall(argv)
+        return _summary_stats([_wall(argv)[0] for _ in range(reps)])
+
+    bare = med([py, "-c", "pass"])
+    helpt = med([py, str(script), "--help"])
+    imp_relax = med([py, "-c", "import relax"])
+    imp_shapes = med([py, "-c", "import shapes.templates"])
+    _, p = _wall([py, "-c", "import sys, relax, shapes.templates, relax.cli, relax.cli.relax_shape; "
+                  "print(sorted({m.split('.')[0] for m in sys.modules} & "
+                  "{'pyvista', 'vtk', 'vtkmodules', 'matplotlib', 'numba', 'scipy'}))"])
+    heavy = p.stdout.strip()
+    return {"case": "startup", "what": f"warm scripts/relax_shape.py --help, fresh process, median of {reps}",
+            "ours": helpt, "target_s": 0.3, "baseline": bare, "baseline_what": "python -c pass",
+            "imports": {"relax": imp_relax, "shapes.templates": imp_shapes, "heavy_modules_loaded": heavy},
+            "notes": [f"python -c pass {bare['median_s']:.3f} s; import relax {imp_relax['median_s']:.3f} s; "
+                      f"import shapes.templates {imp_shapes['median_s']:.3f} s; heavy modules after importing "
+                      f"relax, shapes.templates and the CLI: {heavy}"]}
+
+
+def case_templates(repeat):
+    from shapes import cache
+    from shapes.templates import make_template
+
+    make_template("icosahedron", n_vertices=642, cache=False)      # compile the meshing kernels
+    rows, notes = {}, []
+    with tempfile.TemporaryDirectory(prefix="bench_cache_") as tmp:
+        old = os.environ.get(cache.ENV_CACHE)
+        os.environ[cache.ENV_CACHE] = tmp
+        try:
+            for n in (2562, 10242, 40962):
+                t0 = time.perf_counter()
+                make_template("icosahedron", n_vertices=n, cache=False)
+                build = time.perf_counter() - t0
+                make_template("icosahedron", n_vertices=n)            # store
+                load = _times(lambda: make_template("icosahedron", n_vertices=n), max(3, repeat), warmup=0)
+                rows[n] = {"build_s": build, "cached": load}
+                notes.append(f"{n:6d} vertices: built {build:.2f} s, loaded {load['median_s'] * 1e3:.1f} ms")
+        finally:
+            if old is None:
+                os.environ.pop(cache.ENV_CACHE, None)
+            else:
+                os.environ[cache.ENV_CACHE] = old
+    b = rows[2562]
+    return {"case": "templates", "what": "icosahedron template at 2562 vertices loaded from the template cache",
+            "ours": b["cached"], "baseline": {"median_s": b["build_s"], "min_s": b["build_s"],
+                                              "max_s": b["build_s"], "runs": 1},
+            "baseline_what": "the same template built afresh (cache=False)",
+            "ratio": b["build_s"] / b["cached"]["median_s"], "target_s": None, "by_vertices": rows, "notes": notes}
+
+
+def case_render(repeat):
+    from relax.mesh import geometry as geo
+    from shapes.templates import make_template
+
+    t = make_template("icosahedron", n_vertices=2562)
+    v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+    H = geo.mean_curvature(v, f)
+    with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
+        t0 = time.perf_counter()
+        from relax.viz.render import render_field
+
+        render_field(Path(tmp) / "first.png", v, f, H, label="H (1/R)", title="first", cmap="coolwarm")
+        first = time.perf_counter() - t0
+        k = [0]
+
+        def again():
+            k[0] += 1
+            render_field(Path(tmp) / f"p{k[0]}.png", v, f, H, label="H (1/R)", title="again", cmap="coolwarm")
+
+        t_again = _times(again, max(5, repeat), warmup=0)
+    return {"case": "render", "what": f"final.png-like render of H on {len(v)} vertices (900 x 800), window reused",
+            "ours": t_again, "target_s": 1.0, "first_s": first,
+            "notes": [f"first picture of the process (VTK import, GL context, shaders): {first:.2f} s"]}
+
+
 CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k,
-         "relax10k": case_relax10k, "relax2562": case_relax2562, "import": case_import}
+         "relax10k": case_relax10k, "relax2562": case_relax2562, "import": case_import,
+         "startup": case_startup, "templates": case_templates, "render": case_render,
+         "process2562": case_process2562, "process10242": case_process10242}
 
 
 def format_table(rows):
@@ -377,6 +566,8 @@ def format_table(rows):
                      f"{ratio:>9s}  {r['what']}")
         if r.get("baseline_what"):
             lines.append(f"{'':15s} baseline: {r['baseline_what']}")
+        for note in r.get("notes", ()):
+            lines.append(f"{'':15s} {note}")
         if "cold" in r:
             lines.append(f"{'':15s} cold numba cache: {r['cold']['seconds']:.1f} s (target < 30 s); "
                          f"the median above is with a warm cache (target < 3 s)")
