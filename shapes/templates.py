@@ -145,6 +145,16 @@ class Template:
         dv.setflags(write=False)
         object.__setattr__(self, "defect_vertices", dv)
 
+    def arrays(self):
+        """``(vertices, faces, defects, defect_vertices)`` with writable copies of the arrays.
+
+        Pass these to the compiled kernels (relaxation, stress, Table 1): the template's own arrays
+        are read-only, and numba compiles, and caches, a second version of every kernel for
+        read-only arguments; on a fresh clone that doubles the compile time.
+        """
+        return (np.array(self.mesh.vertices), np.array(self.mesh.faces), self.defects,
+                np.array(self.defect_vertices))
+
 
 def _check_n(n_vertices):
     if isinstance(n_vertices, bool) or not isinstance(n_vertices, numbers.Integral):

@@ -240,3 +240,13 @@ def test_readers_never_see_a_partial_file(tmp_path):
     assert all(p.wait() == 0 for p in procs), [p.stderr.read() for p in procs]
     assert seen > 0 and cache.load_entry(path, key) is not None
     assert [q.name for q in path.parent.iterdir() if q.name.endswith(".tmp")] == []
+
+
+def test_arrays_are_writable_copies(cache_dir):
+    t = tp.make_template("sphere", n_vertices=N)
+    v, f, d, dv = t.arrays()
+    assert v.flags.writeable and f.flags.writeable and dv.flags.writeable
+    assert not t.mesh.vertices.flags.writeable
+    assert np.array_equal(v, t.mesh.vertices) and np.array_equal(f, t.mesh.faces) and d is t.defects
+    assert v.dtype == np.float64 and f.dtype == np.int64 and dv.dtype == np.int64
+    assert not np.shares_memory(v, t.mesh.vertices)

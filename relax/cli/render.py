@@ -37,9 +37,8 @@ def main(argv=None, prog=None):
 
     args.out.mkdir(parents=True, exist_ok=True)
     for name in SHAPES:
-        t = make_template(name, n_vertices=args.vertices, core=args.core)
-        v, f = t.mesh.vertices, t.mesh.faces
-        res = solve_stress(v, f, t.defects, t.defect_vertices)
+        v, f, defects, dv = make_template(name, n_vertices=args.vertices, core=args.core).arrays()
+        res = solve_stress(v, f, defects, dv)
         out = args.out / f"sigma2_{name}.png"
         s2 = res.sigma**2
         try:

@@ -113,8 +113,7 @@ def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi
     out = {}
     for name in SHAPES:
         t = make_template(name, n_vertices=vertices, core=core)
-        row = table_row(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices,
-                        convention=convention, phi=phi, keep_stress=keep)
+        row = table_row(*t.arrays(), convention=convention, phi=phi, keep_stress=keep)
         row["template"] = dict(t.meta)
         if keep:
             row["template_object"] = t
@@ -160,7 +159,7 @@ def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, ph
         defects = defects.with_core(core)
     v1, _ = normalise_to_unit_radius(mesh.vertices, mesh.faces)
     dv = snap_to_vertices(defects.positions, v1, center=np.zeros(3))
-    row = table_row(mesh.vertices, mesh.faces, defects, dv, convention=convention, phi=phi,
-                    keep_stress=True)
+    row = table_row(np.array(mesh.vertices), np.array(mesh.faces), defects, dv, convention=convention, phi=phi,
+                    keep_stress=True)         # writable copies: the kernels' read-only variants stay uncompiled
     row.update(mesh=str(mesh_path), defects=source, flipped=bool(mesh.flipped))
     return row, mesh, defects, dv

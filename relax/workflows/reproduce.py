@@ -142,11 +142,11 @@ def _render_stage(out, vertices):
         p = out / f"sigma2_{name}.png"
         if p.exists():
             continue
-        t = make_template(name, n_vertices=vertices)
-        res = solve_stress(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices)
+        v, f, defects, dv = make_template(name, n_vertices=vertices).arrays()
+        res = solve_stress(v, f, defects, dv)
         s2 = res.sigma**2
         try:
-            render_field(p, t.mesh.vertices, t.mesh.faces, s2, label="sigma^2 (log scale)",
+            render_field(p, v, f, s2, label="sigma^2 (log scale)",
                          title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}", cmap="inferno",
                          clim=(s2.max() * 1e-4, s2.max()), log_scale=True)
         except Exception as exc:  # a picture must not lose the job

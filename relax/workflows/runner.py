@@ -186,8 +186,7 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
         from shapes.templates import make_template
 
         t = make_template(config.shape, n_vertices=config.vertices, core=config.core)
-        v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
-        defects, dv = t.defects, np.array(t.defect_vertices)
+        v, f, defects, dv = t.arrays()
         meta = {"template": t.meta}
     else:
         mesh = read_mesh(config.mesh)

@@ -193,7 +193,8 @@ def run_task(task):
         t0 = time.perf_counter()
         tpl = make_template(task["template"], n_vertices=task["vertices"], core=task["core"])
         params = Parameters(task["r"], task["gamma"], task["upsilon"], task["pi"])
-        res = relax_droplet(tpl.mesh.vertices, tpl.mesh.faces, tpl.defects, tpl.defect_vertices, params,
+        v0, f0, defects, dv0 = tpl.arrays()      # writable: the kernels compiled for the runner serve
+        res = relax_droplet(v0, f0, defects, dv0, params,
                             RelaxOptions(max_iter=task["max_iter"], gtol=task["tol"]))
     finally:
         numba.set_num_threads(threads)   # a serial sweep runs in the caller's process: leave it as found
