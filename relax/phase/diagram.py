@@ -293,6 +293,16 @@ def boundary_is_stable(table: EnergyTable, a: str, b: str, r: Any, upsilon: floa
     return ec >= ea - rtol * scale
 
 
+def _horner(c: list, x: float) -> float:
+    """``numpy.polynomial.polynomial.polyval(x, c)`` for a float ``x``, the same operations in the same
+    order (so the same bits), without numpy's per-call overhead (the root polishing calls it ~10^5 times
+    for one critical-sizes figure)."""
+    v = c[-1] + x * 0.0
+    for a in c[-2::-1]:
+        v = a + v * x
+    return v
+
+
 def _positive_real_roots(coeffs: np.ndarray, what: str) -> np.ndarray:
     """Positive real roots of a real polynomial (ascending coefficients), polished."""
     c = np.asarray(coeffs, dtype=np.float64)
@@ -309,10 +319,11 @@ def _positive_real_roots(coeffs: np.ndarray, what: str) -> np.ndarray:
     t = P.polyroots(scaled / np.max(np.abs(scaled)))
     cand = np.real(t[(np.abs(np.imag(t)) <= 1e-7 * np.maximum(np.abs(t), 1e-300)) & (np.real(t) > 0)]) * s
     dc = P.polyder(c)
+    cl, dcl = c.tolist(), dc.tolist()
     out = []
-    for x in cand:
+    for x in cand.tolist():
         for _ in range(50):
-            fx, dfx = P.polyval(x, c), P.polyval(x, dc)
+            fx, dfx = _horner(cl, x), _horner(dcl, x)
             if dfx == 0:
                 break
             step = fx / dfx
@@ -323,7 +334,7 @@ def _positive_real_roots(coeffs: np.ndarray, what: str) -> np.ndarray:
             if abs(step) <= 4e-16 * abs(x):
                 break
         mag = np.sum(np.abs(c) * x ** np.arange(deg + 1))
-        if abs(P.polyval(x, c)) <= 1e-8 * mag:
+        if abs(_horner(cl, x)) <= 1e-8 * mag:
             out.append(x)
     out.sort()
     uniq: list[float] = []
