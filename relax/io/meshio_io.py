@@ -3,7 +3,9 @@
 - :func:`read_mesh` reads any surface meshio understands (.msh, .vtu, .vtk,
   .ply, .obj, .stl, ...), keeps its triangles and validates the surface
   (:class:`relax.mesh.Mesh`).  The authors' Gmsh 2.2 files read as they are.
-- :func:`write_vtu` writes a mesh with point data for ParaView / pyvista.
+- :func:`write_vtu` writes a mesh with point data for ParaView / pyvista (VTK XML written
+  here, zlib-compressed binary as meshio writes it: importing meshio costs 0.1-0.4 s, more than
+  the files of a run).
 - :func:`write_pvd` writes a ParaView collection of snapshots.
 - :func:`atomic_write_text` / :func:`write_json` write through a temporary
   file and ``os.replace``, so a failing run never leaves a truncated file, and
@@ -123,6 +125,32 @@ def write_json(path, obj, overwrite=False):
     return atomic_write_text(path, to_json(obj) + "\n", overwrite=overwrite)
 
 
+_VTK_TYPES = {"f4": "Float32", "f8": "Float64", "i1": "Int8", "i2": "Int16", "i4": "Int32", "i8": "Int64",
+              "u1": "UInt8", "u2": "UInt16", "u4": "UInt32", "u8": "UInt64"}
+
+
+def _vtk_data_array(name, a, attrs=""):
+    """One ``<DataArray>`` in VTK's compressed binary format: a UInt64 header (number of blocks,
+    block size, last block size, compressed sizes) and the zlib blocks, each part base64-encoded."""
+    import base64
+    import zlib
+
+    a = np.ascontiguousarray(a)
+    if a.dtype.byteorder == ">":
+        a = a.astype(a.dtype.newbyteorder("<"))
+    kind = f"{a.dtype.kind}{a.dtype.itemsize}"
+    if kind not in _VTK_TYPES:
+        raise ValueError(f"point data {name!r}: dtype {a.dtype} has no VTK type")
+    raw = a.tobytes()
+    block = 32768
+    chunks = [raw[i:i + block] for i in range(0, len(raw), block)] or [b""]
+    packed = [zlib.compress(c, 1) for c in chunks]     # level 1: 3x faster than the default, files ~2 % larger
+    header = np.array([len(chunks), block, len(chunks[-1])] + [len(c) for c in packed], dtype="<u8")
+    comps = f' NumberOfComponents="{a.shape[1]}"' if a.ndim == 2 else ""
+    text = base64.b64encode(header.tobytes()).decode() + base64.b64encode(b"".join(packed)).decode()
+    return f'<DataArray type="{_VTK_TYPES[kind]}" Name="{name}"{comps}{attrs} format="binary">{text}</DataArray>'
+
+
 def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
     """Write a triangle mesh as VTK XML unstructured grid (.vtu).
 
@@ -131,21 +159,45 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
     vertices : (n, 3) float64
     faces : (m, 3) int64
     point_data : dict of str -> (n,) or (n, k) array
+        Floating-point and boolean arrays are written as Float64, integers as they are.
     """
-    import meshio
+    from html import escape          # (xml.sax.saxutils pulls in urllib.request)
 
     p = _check_new(path, overwrite)
-    pd = {}
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"faces must have shape (m, 3), got {f.shape}")
+    arrays = []
     for k, a in (point_data or {}).items():
         a = np.asarray(a)
-        if a.shape[0] != len(vertices):
-            raise ValueError(f"point data {k!r} has {a.shape[0]} rows, mesh has {len(vertices)} vertices")
-        pd[k] = a.astype(np.float64) if a.dtype.kind == "f" or a.dtype == bool else a
+        if a.shape[0] != len(v):
+            raise ValueError(f"point data {k!r} has {a.shape[0]} rows, mesh has {len(v)} vertices")
+        if a.ndim not in (1, 2):
+            raise ValueError(f"point data {k!r} must be (n,) or (n, k), got shape {a.shape}")
+        a = a.astype(np.float64) if a.dtype.kind == "f" or a.dtype == bool else a
+        arrays.append(_vtk_data_array(escape(str(k), quote=True), a))
+    parts = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64" '
+        'compressor="vtkZLibDataCompressor">',
+        "<UnstructuredGrid>",
+        f'<Piece NumberOfPoints="{len(v)}" NumberOfCells="{len(f)}">',
+        "<Points>", _vtk_data_array("Points", v), "</Points>",
+        "<Cells>",
+        _vtk_data_array("connectivity", f.ravel()),
+        _vtk_data_array("offsets", np.arange(3, 3 * len(f) + 1, 3, dtype=np.int64)),
+        _vtk_data_array("types", np.full(len(f), 5, dtype=np.uint8)),        # VTK_TRIANGLE
+        "</Cells>",
+        "<PointData>", *arrays, "</PointData>",
+        "</Piece>", "</UnstructuredGrid>", "</VTKFile>", "",
+    ]
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=".vtu")
-    os.close(fd)
     try:
-        meshio.write(tmp, meshio.Mesh(np.asarray(vertices, float), [("triangle", np.asarray(faces))],
-                                      point_data=pd), file_format="vtu")
+        with os.fdopen(fd, "w", encoding="ascii") as fh:
+            fh.write("\n".join(parts))
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):
