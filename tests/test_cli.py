@@ -86,3 +86,25 @@ def test_help_defaults_match_the_library():
     from relax.tables import table1 as lib
 
     assert table1.DEFAULT_VERTICES == lib.DEFAULT_VERTICES
+
+
+@pytest.mark.parametrize("render", [False, True])
+def test_a_relaxation_imports_neither_pyvista_nor_matplotlib(tmp_path, render):
+    out = tmp_path / "run"
+    argv = ["--shape", "sphere", "--vertices", "642", "--r", "1", "--gamma", "2.5", "--max-iter", "5",
+            "--out", str(out), "--quiet"] + ([] if render else ["--no-render"])
+    code = ("import sys, runpy\n"
+            f"sys.argv = ['relax_shape.py'] + {argv!r}\n"
+            "try:\n"
+            f"    runpy.run_path({str(ROOT / 'scripts' / 'relax_shape.py')!r}, run_name='__main__')\n"
+            "except SystemExit as e:\n"
+            "    assert e.code == 0, e.code\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'pyvista', 'matplotlib', 'vtkmodules', 'meshio'}))\n")
+    r = run("-c", code)
+    assert r.returncode == 0, r.stderr
+    loaded = r.stdout.strip().splitlines()[-1]
+    summary = (out / "summary.json").read_text()
+    if render and '"png": "final.png"' in summary:
+        assert loaded == "['vtkmodules']"
+    else:
+        assert loaded == "[]"
