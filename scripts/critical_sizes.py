@@ -3,9 +3,9 @@
 
 The options and the code are in :mod:`relax.cli.critical_sizes`; ``--help`` lists them.
 """
-import sys
-
 from relax.cli.critical_sizes import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from relax.cli import finish
+
+    finish(main(), __file__)

@@ -3,9 +3,9 @@
 
 The options and the code are in :mod:`relax.cli.render`; ``--help`` lists them.
 """
-import sys
-
 from relax.cli.render import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from relax.cli import finish
+
+    finish(main(), __file__)

@@ -7,9 +7,9 @@
 
 The options and the code are in :mod:`relax.cli.reproduce`; ``--help`` lists them.
 """
-import sys
-
 from relax.cli.reproduce import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from relax.cli import finish
+
+    finish(main(), __file__)

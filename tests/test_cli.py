@@ -73,7 +73,7 @@ def test_entry_point_is_declared():
     import tomllib
 
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    assert meta["project"]["scripts"]["droplet-relax"] == "relax.cli:main"
+    assert meta["project"]["scripts"]["droplet-relax"] == "relax.cli:run"
     exe = shutil.which("droplet-relax")
     if exe is None:
         pytest.skip("droplet-relax is not installed in this environment (pip install -e .)")
@@ -108,3 +108,31 @@ def test_a_relaxation_imports_neither_pyvista_nor_matplotlib(tmp_path, render):
         assert loaded == "['vtkmodules']"
     else:
         assert loaded == "[]"
+
+
+def test_finish_in_process_is_sys_exit():
+    """Called anywhere but as the started program (here: inside pytest) finish() is sys.exit."""
+    with pytest.raises(SystemExit) as e:
+        cli.finish(3, ROOT / "scripts" / "relax_shape.py")
+    assert e.value.code == 3
+    with pytest.raises(SystemExit) as e:
+        cli.finish(None, __file__)
+    assert e.value.code == 0
+
+
+def test_fast_exit_keeps_output_and_exit_codes(tmp_path):
+    import json
+
+    r = run(ROOT / "scripts" / "table1.py", "--vertices", "642", "--json")
+    assert r.returncode == 0, r.stderr
+    assert set(json.loads(r.stdout)) >= {"sphere", "icosahedron", "platelet"}
+    r = run(ROOT / "scripts" / "relax_shape.py", "--shape", "sphere", "--r", "1", "--quiet")
+    assert r.returncode == 2 and "missing required options: --gamma, --out" in r.stderr
+    code = ("import atexit, sys\n"
+            f"atexit.register(lambda: open({str(tmp_path / 'handler_ran')!r}, 'w').close())\n"
+            "from relax.cli import finish\n"
+            "print('done', flush=False)\n"
+            "finish(4, __file__)\n")
+    (tmp_path / "prog.py").write_text(code)
+    r = run(tmp_path / "prog.py")
+    assert r.returncode == 4 and r.stdout == "done\n" and (tmp_path / "handler_ran").exists()

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "main", "run", "finish"]
 
 #: command -> (module in relax.cli, script in scripts/, one line of help)
 COMMANDS = {
@@ -69,3 +69,43 @@ def main(argv=None) -> int:
         return 2
     module = importlib.import_module(f"relax.cli.{COMMANDS[name][0]}")
     return module.main(rest, prog=f"droplet-relax {name}")
+
+
+def finish(code, main_file):
+    """Exit the process with ``code`` (what ``sys.exit(code)`` does, faster).
+
+    After the exit handlers have run (log handlers flushed, pools and windows closed), the
+    interpreter's own finalization, the teardown of every module and of numba's compiled code, costs
+    0.3-0.6 s once a kernel has been loaded.  When ``main_file`` is the program this interpreter was
+    started with (``python scripts/x.py ...`` or the ``droplet-relax`` command), the process ends
+    right after the handlers instead (``os._exit``).  Anywhere else (``runpy`` in a test,
+    ``python -m cProfile``, ``python -m relax.cli``) this is plain ``sys.exit(code)``.
+    """
+    import atexit
+    import os
+    from pathlib import Path
+
+    code = 0 if code is None else code
+    main = getattr(sys.modules.get("__main__"), "__file__", None)
+    orig = getattr(sys, "orig_argv", [])
+    try:
+        ours = Path(main_file).resolve()
+        started_as_ours = (main is not None and Path(main).resolve() == ours and len(orig) >= len(sys.argv) > 0
+                           and orig[len(orig) - len(sys.argv) + 1:] == sys.argv[1:]
+                           and Path(orig[len(orig) - len(sys.argv)]).resolve() == ours)
+    except (OSError, TypeError, ValueError):
+        started_as_ours = False
+    if not started_as_ours or not isinstance(code, int):
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    os._exit(code)
+
+
+def run():
+    """The ``droplet-relax`` console command: :func:`main`, then :func:`finish`."""
+    finish(main(), sys.argv[0])
