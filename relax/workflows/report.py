@@ -123,10 +123,10 @@ def write_report(out, tables=None, overwrite=True):
         from ..tables.energy_tables import table_from_mapping
 
         tables = {}
+        t = compute_table(vertices=cfg["vertices"], convention="signed", core=cfg["core"])   # rows hold both E_H
         for conv in ("paper", "signed"):
-            t = compute_table(vertices=cfg["vertices"], convention=conv, core=cfg["core"])
-            tables[conv] = table_from_mapping({k: t[k] for k in TEMPLATES}, name=f"ours-{conv}-{cfg['vertices']}",
-                                              convention=conv)
+            rows = {k: dict(t[k], E_H=t[k]["E_H_" + conv]) for k in TEMPLATES}
+            tables[conv] = table_from_mapping(rows, name=f"ours-{conv}-{cfg['vertices']}", convention=conv)
     pts = s["points"]
     r_lim = _limits([p["r"] for p in pts] or cfg["r"], log=True)
     g_lim = _limits([p["gamma"] for p in pts] or cfg["gamma"])
