@@ -314,13 +314,23 @@ class _Relaxation:
         self.counts["nfev"] += 1
 
     def _build(self, base, stress_solver=None, stress_state=None):
-        """Objective and metric on a new base (same mesh: the stress solver is reused)."""
+        """Objective and metric on a new base.
+
+        On the same mesh (a re-base: ``stress_solver`` given) the stress solver, the metric's
+        elimination order and the Hessian colouring are kept; after an upkeep they are rebuilt.
+        """
+        same_mesh = stress_solver is not None or (getattr(self, "_mesh_key", None) is not None
+                                                  and self._mesh_key == self.faces.tobytes())
+        if not same_mesh:
+            self._mesh_key = self.faces.tobytes()
+            self._order = None
+            self._colouring = None
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
                                     phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
         self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params,
-                                    wall=self.obj.wall, stretching=self.obj.use_stress)
+                                    wall=self.obj.wall, stretching=self.obj.use_stress, order=self._order)
+        self._order = self.metric.order
         self._metric_free = None
-        self._colouring = None
 
     def lbfgs_options(self):
         return LBFGSOptions(memory=self.opt.memory, gtol=self.opt.gtol, max_iter=self.opt.max_iter,
