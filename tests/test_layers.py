@@ -220,3 +220,14 @@ def test_checker_reports_a_cycle():
              "relax.tables.c": {"relax.tables.a": 1}, "relax.tables.d": {"relax.tables.a": 1}}
     assert layer_violations(graph) == []
     assert find_cycles(graph) == [["relax.tables.a", "relax.tables.b", "relax.tables.c", "relax.tables.a"]]
+
+
+def test_phase_and_tables_load_no_kernels():
+    """The phase scripts need names and tables only: importing them loads no numba (a fast start)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, relax.phase, relax.phase.units, relax.tables; "
+            "print(sorted(m for m in ('numba', 'relax.mesh.geometry', 'relax.energy.total') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

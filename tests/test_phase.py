@@ -121,7 +121,7 @@ def test_bad_table_files(tmp_path):
 
 def test_computed_unavailable_is_clear(monkeypatch):
     monkeypatch.setitem(sys.modules, "relax.tables.table1", None)   # forces ImportError
-    with pytest.raises(TableUnavailableError, match="relax.table1.compute_table"):
+    with pytest.raises(TableUnavailableError, match="relax.tables.table1.compute_table"):
         load_table("computed")
     with pytest.raises(ValueError, match="convention must be"):
         load_table("computed", convention="unsigned")

@@ -27,15 +27,13 @@ cotangents and edge vectors of ``Y`` and through ``N_i = sum_{t ∋ i} c_t``,
 from __future__ import annotations
 
 from .fused import _arrays, _curvature_value_grad, _curvature_values
+from .terms import CONVENTIONS
 
 __all__ = [
     "CONVENTIONS",
     "spontaneous_curvature_energy",
     "spontaneous_curvature_energy_and_gradient",
 ]
-
-#: Accepted values of ``convention``.
-CONVENTIONS = ("signed", "paper")
 
 
 def spontaneous_curvature_energy(vertices, faces, convention="signed"):

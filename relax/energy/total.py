@@ -20,14 +20,10 @@ from ..mesh import geometry as geo
 from .buoyancy import buoyancy_energy
 from .capillary import capillary_energy
 from .spontaneous import spontaneous_curvature_energy
+from .terms import CONVENTIONS, TERMS
 from .willmore import willmore_energy
 
 __all__ = ["TERMS", "CONVENTIONS", "Parameters", "combine", "energy_terms", "normalise_to_unit_radius"]
-
-#: Term names, in the order of the columns of :attr:`relax.tables.EnergyTable.values`.
-TERMS: tuple[str, ...] = ("E_W", "E_H", "E_C", "E_S", "E_G")
-
-CONVENTIONS = ("signed", "paper")
 
 
 @dataclass(frozen=True)

@@ -58,7 +58,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from relax.energy.total import TERMS
+from relax.energy.terms import CONVENTIONS, TERMS
 from relax.tables.names import SHAPES
 
 __all__ = [
@@ -325,7 +325,7 @@ def load_table(spec: Any = "paper", *, vertices: int | None = None,
 
 
 def _computed_table(vertices: int | None, convention: str) -> EnergyTable:
-    if convention not in ("signed", "paper"):
+    if convention not in CONVENTIONS:
         raise ValueError(f"convention must be 'signed' or 'paper', got {convention!r}")
     if vertices is not None:
         if isinstance(vertices, bool) or int(vertices) != vertices or vertices <= 0:
@@ -335,7 +335,7 @@ def _computed_table(vertices: int | None, convention: str) -> EnergyTable:
         from relax.tables.table1 import compute_table  # lazy: the module may not exist yet
     except ImportError as exc:
         raise TableUnavailableError(
-            "--table computed needs relax.table1.compute_table, which is not available in this "
+            "--table computed needs relax.tables.table1.compute_table, which is not available in this "
             f"installation ({exc}); use --table paper or a table file instead"
         ) from None
     kwargs: dict[str, Any] = {"convention": convention}
@@ -345,7 +345,7 @@ def _computed_table(vertices: int | None, convention: str) -> EnergyTable:
         data = compute_table(**kwargs)
     except ImportError as exc:  # a dependency of compute_table (templates, ...) is missing
         raise TableUnavailableError(
-            f"--table computed: relax.table1.compute_table cannot run in this installation ({exc}); "
+            f"--table computed: relax.tables.table1.compute_table cannot run in this installation ({exc}); "
             "use --table paper or a table file instead"
         ) from None
     res = "default" if vertices is None else str(vertices)
@@ -353,5 +353,5 @@ def _computed_table(vertices: int | None, convention: str) -> EnergyTable:
         data,
         name=f"computed-{convention}-N{res}",
         convention=convention,
-        source=f"relax.table1.compute_table(vertices={res}, convention={convention!r})",
+        source=f"relax.tables.table1.compute_table(vertices={res}, convention={convention!r})",
     )

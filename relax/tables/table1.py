@@ -15,7 +15,8 @@ import numpy as np
 from ..mesh import geometry as geo
 from ..mesh.defects import Defects, read_defects, snap_to_vertices
 from ..energy.spontaneous import spontaneous_curvature_energy
-from ..energy.total import CONVENTIONS, energy_terms, normalise_to_unit_radius
+from ..energy.terms import CONVENTIONS, TERMS
+from ..energy.total import energy_terms, normalise_to_unit_radius
 from ..io.meshio_io import read_mesh
 from .names import SHAPES
 
@@ -73,7 +74,7 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
     terms = energy_terms(v1, faces, defects, defect_vertices, convention="signed", phi=phi, normalise=False)
     terms["R"] = R
     paper = spontaneous_curvature_energy(v1, faces, convention="paper")
-    row = {k: float(terms[k]) for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
+    row = {k: float(terms[k]) for k in TERMS}
     row["E_H_signed"] = row["E_H"]
     row["E_H_paper"] = float(paper)
     row["E_H_edges"] = 4.0 * geo.integrated_mean_curvature_edges(v1, faces)

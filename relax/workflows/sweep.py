@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh.descriptors import classify_shape
+from ..energy.terms import TERMS
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, write_vtu
 
@@ -47,7 +48,6 @@ __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", 
 log = logging.getLogger(__name__)
 
 TEMPLATES = ("sphere", "icosahedron", "platelet")
-TERMS = ("E_W", "E_H", "E_C", "E_S", "E_G")
 DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction", "H_edge")
 COLUMNS = (["point", "r", "gamma", "template", "status", "class", "left_family", "iterations", "evaluations",
             "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["E_relaxed"] + [f"{t}_relaxed" for t in TERMS]
