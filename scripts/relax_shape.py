@@ -25,6 +25,7 @@ from pathlib import Path
 from relax.mesh.defects import DefectError
 from relax.mesh import MeshError
 from relax.workflows.runner import ConfigError, RunConfig, load_config_file, run_relaxation
+from shapes.defects import DEFAULT_CORE
 
 KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "max_iter", "tol",
         "out", "checkpoint_every", "snapshot_every", "segment")
@@ -44,7 +45,7 @@ def build_parser():
     phys.add_argument("--gamma", type=float, help="Gamma = gamma / (kappa H0^2)")
     phys.add_argument("--upsilon", type=float, help="Upsilon = Y / (kappa H0^2) (default 0)")
     phys.add_argument("--pi", type=float, help="Pi = g drho / (kappa H0^4) (default 0)")
-    phys.add_argument("--core", type=float, help="defect core size in units of R (default 0.04; 0 = point charges)")
+    phys.add_argument("--core", type=float, help=f"defect core size in units of R (default {DEFAULT_CORE}; 0 = point charges)")
     run = p.add_argument_group("run")
     run.add_argument("--max-iter", dest="max_iter", type=int, help="iteration cap (default 3000)")
     run.add_argument("--tol", type=float, help="force-density tolerance, kappa/R^3 (default 1e-4)")

@@ -15,13 +15,15 @@ from pathlib import Path
 from relax.viz.render import render_field
 from relax.stress import solve_stress
 from relax.tables import SHAPES
+from shapes.defects import DEFAULT_CORE
 from shapes.templates import make_template
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description="sigma^2 on the three templates, off screen (Fig. 2a-c)")
     p.add_argument("--vertices", type=int, default=10242, help="template resolution (default 10242)")
-    p.add_argument("--core", type=float, default=0.04, help="defect core size in units of R (default 0.04)")
+    p.add_argument("--core", type=float, default=DEFAULT_CORE,
+                   help=f"defect core size in units of R (default {DEFAULT_CORE})")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--overwrite", action="store_true", help="replace existing PNGs")
     args = p.parse_args(argv)

@@ -23,6 +23,7 @@ from relax.viz.fields import surface_fields
 from relax.io import to_json, write_vtu
 from relax.tables.table1 import DEFAULT_VERTICES, compute_table, mesh_row
 from relax.tables import SHAPES, paper_table
+from shapes.defects import DEFAULT_CORE
 
 ROWS = [("E_W", "E_W"), ("E_H", "E_H"), ("E_H_signed", "E_H signed"), ("E_H_paper", "E_H paper"),
         ("E_C", "E_C"), ("E_S", "E_S"), ("E_G", "E_G")]
@@ -79,7 +80,7 @@ def build_parser():
                    help="E_H as 4 sum H A (signed, default) or 4 sum |H| A (the paper's Table 1)")
     p.add_argument("--core", type=float, default=None,
                    help="Gaussian defect core size in units of R (0 = point charges); "
-                        "default 0.04 for templates, the defect file's value for --mesh")
+                        f"default {DEFAULT_CORE} for templates, the defect file's value for --mesh")
     p.add_argument("--phi", type=float, default=None, help="screening flux (default: optimal)")
     p.add_argument("--mesh", type=Path, help="compute one external mesh instead of the templates")
     p.add_argument("--defects", type=Path, help="defect file for --mesh (authors' format or our CSV)")
@@ -115,7 +116,7 @@ def main(argv=None):
             else:
                 print(format_table({args.mesh.stem: row}, args.convention, core))
             return 0
-        core = 0.04 if args.core is None else args.core
+        core = DEFAULT_CORE if args.core is None else args.core
         table = compute_table(args.vertices, convention=args.convention, core=core, phi=args.phi,
                               keep=args.vtu is not None)
         if args.vtu is not None:

@@ -21,6 +21,7 @@ from pathlib import Path
 from relax.workflows.runner import ConfigError, load_config_file
 from relax.workflows.sweep import SweepConfig, SweepError, run_sweep
 from relax.workflows.report import write_report
+from shapes.defects import DEFAULT_CORE
 
 KEYS = ("r", "gamma", "upsilon", "pi", "vertices", "core", "templates", "max_iter", "tol", "workers",
         "scheduler", "out")
@@ -34,7 +35,7 @@ def build_parser():
     p.add_argument("--upsilon", type=float, help="Upsilon = Y/(kappa H0^2) (default 4)")
     p.add_argument("--pi", type=float, help="Pi = g drho/(kappa H0^4) (default 0)")
     p.add_argument("--vertices", type=int, help="template resolution (default 642)")
-    p.add_argument("--core", type=float, help="defect core size in R (default 0.04)")
+    p.add_argument("--core", type=float, help=f"defect core size in R (default {DEFAULT_CORE})")
     p.add_argument("--templates", help="comma-separated subset of sphere,icosahedron,platelet")
     p.add_argument("--max-iter", dest="max_iter", type=int, help="iteration cap per relaxation (default 1500)")
     p.add_argument("--tol", type=float, help="force-density tolerance (default 1e-4)")

@@ -74,6 +74,7 @@ from relax.mesh.base import Mesh
 
 from . import rounding as rnd
 from .defects import DEFAULT_CORE, icosahedral_defects, platelet_defects
+from .names import TEMPLATE_NAMES
 from .polyhedra import UNIT_VOLUME, icosahedron as sharp_icosahedron, prism_side_for_unit_volume
 
 __all__ = [
@@ -91,7 +92,6 @@ __all__ = [
     "make_template",
 ]
 
-TEMPLATE_NAMES = ("sphere", "icosahedron", "platelet")
 ICOSAHEDRON_ROUNDING = 0.3461
 PLATELET_ROUNDING = 0.11544
 PLATELET_ASPECT = 0.10659

@@ -59,7 +59,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from relax.energy.terms import CONVENTIONS, TERMS
-from relax.tables.names import SHAPES
+from shapes.names import TEMPLATE_NAMES as SHAPES
 
 __all__ = [
     "SHAPES",

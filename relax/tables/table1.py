@@ -18,7 +18,8 @@ from ..energy.spontaneous import spontaneous_curvature_energy
 from ..energy.terms import CONVENTIONS, TERMS
 from ..energy.total import energy_terms, normalise_to_unit_radius
 from ..io.meshio_io import read_mesh
-from .names import SHAPES
+from shapes.defects import DEFAULT_CORE
+from shapes.names import TEMPLATE_NAMES
 
 __all__ = ["mesh_statistics", "table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
 
@@ -89,7 +90,7 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
     return row
 
 
-def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi=None, keep=False):
+def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=DEFAULT_CORE, phi=None, keep=False):
     """Table 1 from the three templates at one resolution.
 
     Parameters
@@ -112,7 +113,7 @@ def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi
     from shapes.templates import make_template
 
     out = {}
-    for name in SHAPES:
+    for name in TEMPLATE_NAMES:
         t = make_template(name, n_vertices=vertices, core=core)
         row = table_row(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices,
                         convention=convention, phi=phi, keep_stress=keep)

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep import TEMPLATES, read_results
+from shapes.names import TEMPLATE_NAMES
+
+from .sweep import read_results
 
 __all__ = ["summarise", "write_report"]
 
@@ -79,7 +81,7 @@ def _background(ax, table, upsilon, pi, r_lim, g_lim):
     g = np.linspace(g_lim[0], g_lim[1], 240)
     Rg, Gg = np.meshgrid(r, g)
     idx = np.asarray(phase.lowest_shape(table, Rg, Gg, upsilon, pi))   # 0 sphere, 1 icosahedron, 2 platelet
-    cmap = ListedColormap([COLORS[t] for t in TEMPLATES])
+    cmap = ListedColormap([COLORS[t] for t in TEMPLATE_NAMES])
     ax.pcolormesh(Rg, Gg, idx, cmap=cmap, vmin=-0.5, vmax=2.5, shading="auto", rasterized=True)
     ax.set_xscale("log")
 
@@ -123,7 +125,7 @@ def write_report(out, tables=None, overwrite=True):
         tables = {}
         for conv in ("paper", "signed"):
             t = compute_table(vertices=cfg["vertices"], convention=conv, core=cfg["core"])
-            tables[conv] = table_from_mapping({k: t[k] for k in TEMPLATES}, name=f"ours-{conv}-{cfg['vertices']}",
+            tables[conv] = table_from_mapping({k: t[k] for k in TEMPLATE_NAMES}, name=f"ours-{conv}-{cfg['vertices']}",
                                               convention=conv)
     pts = s["points"]
     r_lim = _limits([p["r"] for p in pts] or cfg["r"], log=True)
@@ -141,9 +143,9 @@ def write_report(out, tables=None, overwrite=True):
         ax.set_xlabel(r"droplet size $r = H_0 R$")
         ax.set_title(f"fixed templates, $\\mathcal{{E}}_H$ {conv}", fontsize=9)
     axes[0].set_ylabel(r"$\Gamma = \gamma/(\kappa H_0^2)$")
-    handles = [Patch(facecolor=COLORS[t], edgecolor="grey", label=f"{t} (fixed)") for t in TEMPLATES]
+    handles = [Patch(facecolor=COLORS[t], edgecolor="grey", label=f"{t} (fixed)") for t in TEMPLATE_NAMES]
     handles += [Line2D([], [], marker="o", ls="", color=MARKER_COLORS[t], markeredgecolor="black",
-                       label=f"relaxed winner: {t}") for t in TEMPLATES + ("other",)]
+                       label=f"relaxed winner: {t}") for t in TEMPLATE_NAMES + ("other",)]
     handles += [Line2D([], [], marker="X", ls="", color="grey", markeredgecolor="black",
                        label="winner left its family")]
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=7, frameon=False)

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shapes.names import TEMPLATE_NAMES
+
 __all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings"]
 
 log = logging.getLogger(__name__)
@@ -62,7 +64,7 @@ def settings(quick):
 
 def _table_stage(out, s, log_):
     from ..tables.table1 import compute_table, mesh_row
-    from ..tables.energy_tables import SHAPES, paper_table, table_from_mapping
+    from ..tables.energy_tables import paper_table, table_from_mapping
 
     path = out / "table1.json"
     if path.exists():
@@ -70,7 +72,7 @@ def _table_stage(out, s, log_):
     else:
         doc = {"vertices": s.table_vertices, "ours": {}, "authors": {}}
         t = compute_table(vertices=s.table_vertices, convention="signed")
-        doc["ours"] = {n: {k: v for k, v in t[n].items() if k != "template"} for n in SHAPES}
+        doc["ours"] = {n: {k: v for k, v in t[n].items() if k != "template"} for n in TEMPLATE_NAMES}
         if (REF / "ico5.msh").exists():
             for shape, fname in (("icosahedron", "ico5.msh"), ("sphere", "ico12.msh")):
                 row, *_ = mesh_row(REF / fname, REF / "def_faces.tmp", convention="paper")
@@ -81,7 +83,7 @@ def _table_stage(out, s, log_):
     paper = paper_table()
     lines = [f"| term | shape | paper | ours ({doc['vertices']} vertices) | diff | authors' mesh |",
              "| --- | --- | --- | --- | --- | --- |"]
-    for shape in SHAPES:
+    for shape in TEMPLATE_NAMES:
         for term, key in (("E_W", "E_W"), ("E_H (signed)", "E_H_signed"), ("E_H (paper, Σ|H|A)", "E_H_paper"),
                           ("E_C", "E_C"), ("E_S", "E_S"), ("E_G", "E_G")):
             ref = paper.get(shape, term.split()[0])
@@ -93,7 +95,7 @@ def _table_stage(out, s, log_):
     (out / "table1.md").write_text("\n".join(lines) + "\n")
     tables = {}
     for conv in ("signed", "paper"):
-        data = {n: dict(doc["ours"][n], E_H=doc["ours"][n]["E_H_" + conv]) for n in SHAPES}
+        data = {n: dict(doc["ours"][n], E_H=doc["ours"][n]["E_H_" + conv]) for n in TEMPLATE_NAMES}
         tables[conv] = table_from_mapping(data, name=f"ours-{conv}-{doc['vertices']}", convention=conv)
     return doc, tables
 
@@ -138,7 +140,7 @@ def _render_stage(out, vertices):
     from ..stress.poisson import solve_stress
     from shapes.templates import make_template
 
-    for name in ("sphere", "icosahedron", "platelet"):
+    for name in TEMPLATE_NAMES:
         p = out / f"sigma2_{name}.png"
         if p.exists():
             continue
@@ -157,7 +159,7 @@ def _relax_stage(out, s):
     from .runner import RunConfig, run_relaxation
 
     results = {}
-    for name in ("sphere", "icosahedron", "platelet"):
+    for name in TEMPLATE_NAMES:
         folder = out / "relax" / name
         cfg = RunConfig(out=str(folder), shape=name, vertices=s.relax_vertices, max_iter=s.relax_max_iter,
                         progress_seconds=30.0, **RELAX_POINT)

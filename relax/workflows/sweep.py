@@ -41,13 +41,14 @@ from ..mesh.descriptors import classify_shape
 from ..energy.terms import TERMS
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, write_vtu
+from shapes.defects import DEFAULT_CORE
+from shapes.names import TEMPLATE_NAMES
 
 __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", "run_sweep", "read_results",
-           "COLUMNS", "TEMPLATES"]
+           "COLUMNS"]
 
 log = logging.getLogger(__name__)
 
-TEMPLATES = ("sphere", "icosahedron", "platelet")
 DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction", "H_edge")
 COLUMNS = (["point", "r", "gamma", "template", "status", "class", "left_family", "iterations", "evaluations",
             "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["E_relaxed"] + [f"{t}_relaxed" for t in TERMS]
@@ -110,8 +111,8 @@ class SweepConfig:
     upsilon: float = 4.0
     pi: float = 0.0
     vertices: int = 642
-    core: float = 0.04
-    templates: tuple = TEMPLATES
+    core: float = DEFAULT_CORE
+    templates: tuple = TEMPLATE_NAMES
     max_iter: int = 1500
     tol: float = 1e-4
     workers: int = 0          # 0: all cores; 1: serial
@@ -126,9 +127,9 @@ class SweepConfig:
             t.strip() for t in self.templates.split(",") if t.strip())
         if not tpl:
             raise SweepError("no templates given")
-        unknown = [t for t in tpl if t not in TEMPLATES]
+        unknown = [t for t in tpl if t not in TEMPLATE_NAMES]
         if unknown:
-            raise SweepError(f"unknown template {unknown[0]!r}; choose from {TEMPLATES}")
+            raise SweepError(f"unknown template {unknown[0]!r}; choose from {TEMPLATE_NAMES}")
         object.__setattr__(self, "templates", tpl)
         for k in ("upsilon", "pi", "core", "tol"):
             v = getattr(self, k)
