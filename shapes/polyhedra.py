@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from relax.mesh.topology import Topology
+
 __all__ = ["icosahedron", "hexagonal_prism", "steiner_quantities", "prism_side_for_unit_volume"]
 
 UNIT_VOLUME = 4.0 * np.pi / 3.0
@@ -120,13 +122,14 @@ def steiner_quantities(vertices, faces, coplanar_tol=1e-9):
     area = 0.5 * np.linalg.norm(cr, axis=1)
     nrm = cr / (2 * area[:, None])
     vol = np.einsum("ij,ij->", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])) / 6
-    edge_faces = {}
-    for t, fc in enumerate(f):
-        for k in range(3):
-            e = tuple(sorted((fc[k], fc[(k + 1) % 3])))
-            edge_faces.setdefault(e, []).append(t)
+    topo = Topology(f, len(v))
+    # edges in the order the faces first reach them, each with its two faces in face order
+    first = np.full(len(topo.edges), f.size)
+    np.minimum.at(first, topo.face_edge.ravel(), np.arange(f.size))
     M = 0.0
-    for (i, j), ts in edge_faces.items():
+    for e in np.argsort(first):
+        i, j = topo.edges[e]
+        ts = np.sort(topo.edge_faces[e])
         c = np.clip(np.dot(nrm[ts[0]], nrm[ts[1]]), -1, 1)
         th = np.arccos(c)
         if th > coplanar_tol:

@@ -32,6 +32,8 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from relax.mesh.topology import Topology
+
 from .polyhedra import UNIT_VOLUME, hexagonal_prism, icosahedron, steiner_quantities
 
 __all__ = [
@@ -374,24 +376,32 @@ def subdivision_level(n_vertices):
     return k if m == 1 else None
 
 
-def _subdivide(v, f):
-    """One 4-to-1 midpoint subdivision, new vertices pushed to the unit sphere."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    mid = v[uniq[:, 0]] + v[uniq[:, 1]]
-    mid /= np.linalg.norm(mid, axis=1)[:, None]
-    m = len(f)
-    a = inv[:m] + len(v)          # edge 01
-    b = inv[m:2 * m] + len(v)     # edge 12
-    c = inv[2 * m:] + len(v)      # edge 20
+def midpoint_subdivide(x, f):
+    """One 4-to-1 midpoint subdivision of a triangle mesh (straight midpoints).
+
+    The new vertex of edge ``e`` of :class:`relax.mesh.topology.Topology` is vertex
+    ``len(x) + e``; each face ``(i, j, k)`` becomes ``(i, a, c)``, ``(j, b, a)``, ``(k, c, b)``
+    and ``(a, b, c)`` with ``a, b, c`` the midpoints of its edges ``ij``, ``jk``, ``ki``.
+    """
+    t = Topology(f, len(x))
+    e = t.edges
+    mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
+    a, b, c = (t.face_edge + len(x)).T
     nf = np.concatenate([
         np.stack([f[:, 0], a, c], 1),
         np.stack([f[:, 1], b, a], 1),
         np.stack([f[:, 2], c, b], 1),
         np.stack([a, b, c], 1),
     ])
-    return np.vstack([v, mid]), nf
+    return np.vstack([x, mid]), np.ascontiguousarray(nf, dtype=np.int64)
+
+
+def _subdivide(v, f):
+    """One 4-to-1 midpoint subdivision, new vertices pushed to the unit sphere."""
+    n = len(v)
+    v, f = midpoint_subdivide(v, f)
+    v[n:] /= np.linalg.norm(v[n:], axis=1)[:, None]
+    return v, f
 
 
 def _fibonacci(n):
@@ -533,22 +543,6 @@ def _delaunay_flips(x, F, T, valence, max_sweeps):
     return total
 
 
-def _face_adjacency(faces):
-    f = np.asarray(faces, dtype=np.int64)
-    m = len(f)
-    n = int(f.max()) + 1
-    i = f.ravel()
-    j = np.roll(f, -1, axis=1).ravel()
-    key = i * n + j
-    twin = j * n + i
-    order = np.argsort(key)
-    pos = np.searchsorted(key[order], twin)
-    if np.any(pos >= len(key)) or np.any(key[order][np.minimum(pos, len(key) - 1)] != twin):
-        raise ValueError("faces do not form a closed, consistently oriented surface")
-    T = (order[pos] // 3).reshape(m, 3)
-    return np.ascontiguousarray(T)
-
-
 def delaunay_flip(vertices, faces, max_sweeps=50):
     """Intrinsic Delaunay edge flips of a closed oriented triangle mesh.
 
@@ -566,7 +560,7 @@ def delaunay_flip(vertices, faces, max_sweeps=50):
     """
     x = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.array(faces, dtype=np.int64, order="C")
-    T = _face_adjacency(F)
+    T = np.array(Topology(F, len(x)).face_adjacency)
     val = np.bincount(F.ravel(), minlength=len(x)).astype(np.int64)
     nf = _delaunay_flips(x, F, T, val, int(max_sweeps))
     return F, int(nf)
@@ -630,15 +624,13 @@ def _sharp_edges(core_vertices, core_faces, tol=1e-9):
     cf = np.asarray(core_faces, dtype=np.int64)
     cr = np.cross(cv[cf[:, 1]] - cv[cf[:, 0]], cv[cf[:, 2]] - cv[cf[:, 0]])
     nr = cr / np.linalg.norm(cr, axis=1)[:, None]
-    owner = {}
-    for t, fc in enumerate(cf):
-        for k in range(3):
-            owner.setdefault(tuple(sorted((int(fc[k]), int(fc[(k + 1) % 3])))), []).append(t)
-    segs = []
-    for (i, j), ts in owner.items():
-        if len(ts) == 1 or np.dot(nr[ts[0]], nr[ts[1]]) < 1.0 - tol:
-            segs.append((cv[i], cv[j]))
-    return np.ascontiguousarray(np.array(segs, dtype=np.float64))
+    t = Topology(cf, len(cv))
+    # the faces of each edge (a flat core is an open fan: its rim edges have one face)
+    by_edge = np.argsort(t.face_edge.ravel(), kind="stable") // 3
+    first = np.concatenate([[0], np.cumsum(t.counts)[:-1]])
+    keep = [e for e in range(len(t.edges)) if t.counts[e] == 1
+            or np.dot(nr[by_edge[first[e]]], nr[by_edge[first[e] + 1]]) < 1.0 - tol]
+    return np.ascontiguousarray(cv[t.edges[keep]], dtype=np.float64)
 
 
 @njit(cache=True)
@@ -660,25 +652,6 @@ def _distance_to_segments(p, segs):
                 best = d2
         out[i] = np.sqrt(best)
     return out
-
-
-def _midpoint_subdivide(x, f):
-    """One 4-to-1 midpoint subdivision of a triangle mesh (straight midpoints)."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    mid = 0.5 * (x[uniq[:, 0]] + x[uniq[:, 1]])
-    m = len(f)
-    a = inv[:m] + len(x)
-    b = inv[m:2 * m] + len(x)
-    c = inv[2 * m:] + len(x)
-    nf = np.concatenate([
-        np.stack([f[:, 0], a, c], 1),
-        np.stack([f[:, 1], b, a], 1),
-        np.stack([f[:, 2], c, b], 1),
-        np.stack([a, b, c], 1),
-    ])
-    return np.vstack([x, mid]), np.ascontiguousarray(nf, dtype=np.int64)
 
 
 def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0, 1.0, 1.0),
@@ -757,7 +730,7 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
     y = u * np.asarray(premap, dtype=np.float64)[None, :]
     x, f = remesh_on_surface(y, f, project, size=size, iterations=iterations, exponent=exponent)
     while len(x) < int(n_vertices):
-        x, f = _midpoint_subdivide(x, f)
+        x, f = midpoint_subdivide(x, f)
         x, f = remesh_on_surface(x, f, project, size=size, iterations=refine_iterations, exponent=exponent)
     return x, f, level
 

@@ -117,8 +117,8 @@ def test_icosphere_fivefold_vertices_sit_on_defects():
 
 def test_nested_dissection_is_a_permutation():
     v, f = unit_sphere(3)
-    from relax.stress.poisson import _edges
-    e, _ = _edges(f, len(v))
+    from relax.mesh.topology import Topology
+    e = Topology(f, len(v)).edges
     p = nested_dissection_order(v, e, leaf=16)
     assert np.array_equal(np.sort(p), np.arange(len(v)))
 

@@ -1,7 +1,9 @@
 """Layer 0: the triangle mesh and everything computed from it alone.
 
 - :mod:`.base` — :class:`Mesh` (validated ``vertices (n, 3) float64``, ``faces (m, 3) int64``),
-  edges, orientation, signed volume
+  orientation, signed volume
+- :mod:`.topology` — :class:`~.topology.Topology`: edges, edge-face wings, face adjacency and
+  vertex rings of a face array, each computed once
 - :mod:`.geometry` — numba kernels: normals, areas, cotangents, curvatures, volume
 - :mod:`.defects` — :class:`Defects` (disclination positions and charges) and their files
 - :mod:`.remesh` — mesh upkeep during a relaxation (flips, splits, collapses, smoothing)

@@ -2,7 +2,8 @@
 
 A mesh is ``(vertices (n, 3) float64, faces (m, 3) int64)``.  Kernels in
 :mod:`relax.mesh.geometry` only ever see those two arrays; :class:`Mesh` coerces
-dtypes, optionally validates, and caches nothing but derived connectivity.
+dtypes, optionally validates, and caches nothing but its connectivity
+(:attr:`Mesh.topology`, a :class:`relax.mesh.topology.Topology`).
 
 Validation (:func:`validate_closed_surface`) checks, in this order, that the
 surface is a usable closed droplet: finite coordinates, well-formed faces, no
@@ -15,8 +16,11 @@ flip (:func:`orient_outward`), which is reported to the caller.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+
+from .topology import Topology
 
 __all__ = [
     "Mesh",
@@ -26,6 +30,10 @@ __all__ = [
     "unique_edges",
     "signed_volume",
 ]
+
+
+#: Faces with area below this times the mean face area count as degenerate.
+AREA_TOL = 1e-14
 
 
 class MeshError(ValueError):
@@ -77,13 +85,11 @@ def unique_edges(faces):
         corners ``k`` and ``k + 1 (mod 3)``.
     counts : (e,) int64
         Number of faces using each edge.
+
+    The arrays of :class:`relax.mesh.topology.Topology` (``edges``, ``face_edge``, ``counts``).
     """
-    directed = np.stack(
-        [faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1
-    ).reshape(-1, 2)
-    und = np.sort(directed, axis=1)
-    edges, inverse, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    return edges.astype(np.int64), inverse.reshape(-1, 3).astype(np.int64), counts.astype(np.int64)
+    t = Topology(faces)
+    return t.edges, t.face_edge, t.counts
 
 
 def _components(n, edges):
@@ -94,7 +100,7 @@ def _components(n, edges):
     return connected_components(g, directed=False)
 
 
-def validate_closed_surface(vertices, faces, *, area_tol=1e-14):
+def validate_closed_surface(vertices, faces, *, area_tol=AREA_TOL):
     """Raise :class:`MeshError` unless ``(vertices, faces)`` is a valid droplet.
 
     Parameters
@@ -109,6 +115,12 @@ def validate_closed_surface(vertices, faces, *, area_tol=1e-14):
     Orientation is checked for *consistency* only; whether the consistent
     orientation points outward is settled by :func:`orient_outward`.
     """
+    v, f, _ = _validate(vertices, faces, area_tol)
+    return v, f
+
+
+def _validate(vertices, faces, area_tol=AREA_TOL):
+    """:func:`validate_closed_surface`, also returning the :class:`Topology` it built."""
     v, f = _as_arrays(vertices, faces)
     if v.ndim != 2 or v.shape[1] != 3:
         raise MeshError(f"vertices must have shape (n, 3), got {v.shape}")
@@ -139,7 +151,8 @@ def validate_closed_surface(vertices, faces, *, area_tol=1e-14):
     tiny = np.flatnonzero(area <= area_tol * max(area.mean(), np.finfo(float).tiny))
     if tiny.size:
         raise MeshError(f"zero-area face {tiny[0]} (vertices {f[tiny[0]].tolist()}; {tiny.size} in all)")
-    edges, face_edge, counts = unique_edges(f)
+    topo = Topology(f, len(v))
+    edges, face_edge, counts = topo.edges, topo.face_edge, topo.counts
     if (counts == 1).any():
         e = edges[np.flatnonzero(counts == 1)[0]]
         raise MeshError(
@@ -152,10 +165,7 @@ def validate_closed_surface(vertices, faces, *, area_tol=1e-14):
             f"non-manifold edge ({e[0]}, {e[1]}) is shared by {counts[counts > 2][0]} faces"
         )
     # consistent orientation: each undirected edge must appear once as (i, j) and once as (j, i)
-    directed = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1).reshape(-1, 2)
-    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
-    per_edge = np.bincount(face_edge.ravel(), weights=forward, minlength=len(edges))
-    wrong = np.flatnonzero(per_edge != 1)
+    wrong = np.flatnonzero(topo.forward != 1)
     if wrong.size:
         e = edges[wrong[0]]
         fa = np.flatnonzero((face_edge == wrong[0]).any(1))
@@ -170,7 +180,7 @@ def validate_closed_surface(vertices, faces, *, area_tol=1e-14):
             f"mesh has {ncomp} connected components (sizes {sorted(sizes.tolist(), reverse=True)[:5]}); "
             "a droplet is one closed surface"
         )
-    return v, f
+    return v, f, topo
 
 
 def orient_outward(vertices, faces):
@@ -216,13 +226,20 @@ class Mesh:
         v, f = _as_arrays(self.vertices, self.faces)
         flipped = False
         if self.validate:
-            v, f = validate_closed_surface(v, f)
+            v, f, topo = _validate(v, f)
             f, flipped = orient_outward(v, f)
+            if not flipped:
+                self.__dict__["topology"] = topo    # the validation's connectivity, kept
         v.setflags(write=False)
         f.setflags(write=False)
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
         object.__setattr__(self, "flipped", flipped)
+
+    @cached_property
+    def topology(self) -> Topology:
+        """Edges, wings and vertex rings of :attr:`faces` (computed once)."""
+        return Topology(self.faces, self.n_vertices)
 
     @property
     def n_vertices(self) -> int:
@@ -240,17 +257,3 @@ class Mesh:
     def radius(self) -> float:
         """Equivalent-volume radius R = (3V / 4 pi)^(1/3)."""
         return float(np.cbrt(3.0 * self.volume / (4.0 * np.pi)))
-
-    def edges(self):
-        """Unique undirected edges, (e, 2) int64."""
-        return unique_edges(self.faces)[0]
-
-    def with_vertices(self, vertices, validate=False) -> "Mesh":
-        """Same connectivity and meta, new positions."""
-        return Mesh(np.asarray(vertices, dtype=np.float64), self.faces, validate=validate, meta=dict(self.meta))
-
-    def scaled_to_unit_radius(self) -> tuple["Mesh", float]:
-        """Return the mesh centred at its centroid and scaled to R = 1, and the old R."""
-        R = self.radius
-        c = self.vertices.mean(axis=0)
-        return self.with_vertices((self.vertices - c) / R), R

@@ -30,6 +30,8 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from .topology import Topology
+
 __all__ = [
     "face_areas",
     "face_normals",
@@ -327,38 +329,16 @@ def integrated_mean_curvature_vertex(vertices, faces, signed=True):
     return float(_projected_curvature(Y, N).sum() / 4.0)
 
 
-def edge_wings(faces):
-    """Unique edges and their two opposite vertices.
-
-    Returns
-    -------
-    edges : (e, 2) int64
-        ``(i, j)`` as traversed by the first face (apex ``wings[:, 0]``).
-    wings : (e, 2) int64
-        Apex of the face traversing ``i -> j`` and of the one traversing ``j -> i``.
-    """
-    f = np.ascontiguousarray(faces, dtype=np.int64)
-    i = f.ravel()
-    j = np.roll(f, -1, axis=1).ravel()
-    apex = np.roll(f, -2, axis=1).ravel()
-    fwd = i < j
-    key = np.where(fwd, i * (f.max() + 1) + j, j * (f.max() + 1) + i)
-    order = np.lexsort((~fwd, key))
-    key_s = key[order]
-    if len(key_s) % 2 or np.any(key_s[0::2] != key_s[1::2]):
-        raise ValueError("edge_wings needs a closed edge-manifold mesh")
-    a = order[0::2]   # forward (i < j) traversal, sorted first since ~fwd is False
-    b = order[1::2]
-    edges = np.stack([i[a], j[a]], axis=1)
-    wings = np.stack([apex[a], apex[b]], axis=1)
-    return edges, wings
-
-
 def integrated_mean_curvature_edges(vertices, faces):
-    """``1/2 sum_edges l theta``, exact integrated mean curvature for polyhedra."""
+    """``1/2 sum_edges l theta``, exact integrated mean curvature for polyhedra.
+
+    Over the edges ``(i < j)`` of :class:`relax.mesh.topology.Topology` with their
+    :attr:`~relax.mesh.topology.Topology.wings`; raises ValueError unless the mesh is closed,
+    consistently oriented and edge-manifold.
+    """
     v, f = _arrays(vertices, faces)
-    edges, wings = edge_wings(f)
-    return float(_edge_dihedral_sum(v, edges, wings))
+    t = Topology(f, len(v))
+    return float(_edge_dihedral_sum(v, t.edges, t.wings))
 
 
 def angle_deficit(vertices, faces):

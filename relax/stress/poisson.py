@@ -99,6 +99,7 @@ from numba import njit
 
 from ..mesh.defects import Defects
 from ..mesh.geometry import _face_geometry, enclosed_volume
+from ..mesh.topology import Topology
 
 __all__ = [
     "StressResult",
@@ -857,30 +858,6 @@ def _gaussian_adjoint(v, A, dv, core, R, s, Z, p, start, idx, wt, wA, g):
 # ----------------------------------------------------------------------------
 # ordering
 # ----------------------------------------------------------------------------
-def _edges(f, n):
-    """Unique undirected edges and the edge of each face corner.
-
-    Returns
-    -------
-    edges : (e, 2) int64
-        ``(i < j)``, sorted.
-    corner_edge : (m, 3) int64
-        Edge opposite corner ``k`` of each face (joining ``f[k+1]``, ``f[k+2]``).
-    """
-    a = np.roll(f, -1, axis=1).ravel()
-    b = np.roll(f, -2, axis=1).ravel()
-    key = np.minimum(a, b) * n + np.maximum(a, b)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    new = np.empty(len(ks), dtype=bool)
-    new[0] = True
-    np.not_equal(ks[1:], ks[:-1], out=new[1:])
-    eid = np.empty(len(ks), dtype=np.int64)
-    eid[order] = np.cumsum(new) - 1
-    uk = ks[new]
-    return np.column_stack([uk // n, uk % n]), eid.reshape(f.shape)
-
-
 def nested_dissection_order(vertices, edges, leaf=64):
     """Geometric nested-dissection ordering of a surface mesh graph.
 
@@ -1187,7 +1164,8 @@ class StressSolver:
         self.refactor_contraction = float(refactor_contraction)
         self.refactor_apply = int(refactor_apply)
         self.max_apply = int(max_apply)
-        edges, corner_edge = _edges(f, n)
+        topo = Topology(f, n)
+        edges, corner_edge = topo.edges, topo.corner_edge
         if perm is None:
             perm = nested_dissection_order(v, edges, leaf=leaf)
         perm = np.array(perm, dtype=np.int64)

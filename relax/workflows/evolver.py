@@ -62,6 +62,7 @@ import time
 import numpy as np
 
 from ..mesh.base import signed_volume
+from ..mesh.topology import Topology
 
 __all__ = ["UNIT_VOLUME", "evolver_executable", "evolver_available", "evolver_energy_parameters",
            "write_fe", "command_script", "run_evolver", "evaluate_evolver_energy", "EvolverError"]
@@ -147,22 +148,14 @@ def _check_mesh(vertices, faces):
 
 def _edges_and_loops(faces):
     """Unique undirected edges and each face's signed edge loop (1-based)."""
-    m = len(faces)
-    half = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)  # (3m, 2) tail, head
-    lo = half.min(axis=1)
-    hi = half.max(axis=1)
-    key = np.stack([lo, hi], axis=1)
-    edges, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    if np.any(counts != 2):
+    t = Topology(faces)
+    if np.any(t.counts != 2):
         raise ValueError("surface is not a closed 2-manifold: every edge must have exactly two faces")
-    sign = np.where(half[:, 0] == lo, 1, -1)
     # each directed half-edge must occur once (consistent orientation)
-    directed = np.unique(half, axis=0)
-    if len(directed) != len(half):
+    if np.any(t.forward != 1):
         raise ValueError("faces are not consistently oriented")
-    loops = (sign * (inv + 1)).reshape(m, 3)
-    return edges, loops
+    sign = np.where(faces < np.roll(faces, -1, axis=1), 1, -1)   # edge k of a face runs i -> j, i < j
+    return t.edges, sign * (t.face_edge + 1)
 
 
 def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
