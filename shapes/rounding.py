@@ -47,7 +47,6 @@ __all__ = [
     "mesh_offset_surface",
     "delaunay_flip",
     "remesh_on_surface",
-    "mesh_quality",
 ]
 
 
@@ -733,48 +732,3 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
         x, f = midpoint_subdivide(x, f)
         x, f = remesh_on_surface(x, f, project, size=size, iterations=refine_iterations, exponent=exponent)
     return x, f, level
-
-
-def mesh_quality(vertices, faces):
-    """Triangle-quality statistics.
-
-    Returns
-    -------
-    dict
-        ``obtuse_fraction`` (faces with an angle above 90 deg), ``min_angle_deg``,
-        ``max_angle_deg``, ``edge_min``, ``edge_max``, ``edge_mean``,
-        ``edge_cv`` (std / mean), ``grading`` (largest ratio of the mean
-        incident edge lengths at the two ends of an edge: 1 for a uniform
-        mesh, near 1 for smoothly graded ones) and ``aspect_max`` (largest
-        longest/shortest edge ratio within a triangle).
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    la = np.linalg.norm(b - c, axis=1)
-    lb = np.linalg.norm(c - a, axis=1)
-    lc = np.linalg.norm(a - b, axis=1)
-    L = np.stack([la, lb, lc], 1)
-    L2 = L ** 2
-    cosA = (L2[:, 1] + L2[:, 2] - L2[:, 0]) / (2 * L[:, 1] * L[:, 2])
-    cosB = (L2[:, 2] + L2[:, 0] - L2[:, 1]) / (2 * L[:, 2] * L[:, 0])
-    cosC = (L2[:, 0] + L2[:, 1] - L2[:, 2]) / (2 * L[:, 0] * L[:, 1])
-    ang = np.degrees(np.arccos(np.clip(np.stack([cosA, cosB, cosC], 1), -1, 1)))
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    le = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    n = len(v)
-    s = np.bincount(e[:, 0], le, n) + np.bincount(e[:, 1], le, n)
-    k = np.bincount(e[:, 0], minlength=n) + np.bincount(e[:, 1], minlength=n)
-    h = s / k
-    g = np.maximum(h[e[:, 0]], h[e[:, 1]]) / np.minimum(h[e[:, 0]], h[e[:, 1]])
-    return {
-        "obtuse_fraction": float((ang.max(axis=1) > 90.0).mean()),
-        "min_angle_deg": float(ang.min()),
-        "max_angle_deg": float(ang.max()),
-        "edge_min": float(le.min()),
-        "edge_max": float(le.max()),
-        "edge_mean": float(le.mean()),
-        "edge_cv": float(le.std() / le.mean()),
-        "grading": float(g.max()),
-        "aspect_max": float((L.max(axis=1) / L.min(axis=1)).max()),
-    }

@@ -71,6 +71,7 @@ import numpy as np
 
 from relax.mesh.defects import Defects, snap_to_vertices
 from relax.mesh.base import Mesh
+from relax.mesh.quality import mesh_quality
 
 from . import rounding as rnd
 from .defects import DEFAULT_CORE, icosahedral_defects, platelet_defects
@@ -187,7 +188,7 @@ def _finish(name, x, f, defects, meta):
     p = defects.positions / np.linalg.norm(defects.positions, axis=1)[:, None]
     w = mesh.vertices[idx]
     snap_dist = np.linalg.norm(w - np.einsum("ij,ij->i", w, p)[:, None] * p, axis=1)
-    q = rnd.mesh_quality(mesh.vertices, mesh.faces)
+    q = mesh_quality(mesh.vertices, mesh.faces, topology=mesh.topology)
     meta = dict(meta)
     meta.update({
         "name": name,

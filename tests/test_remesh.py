@@ -6,6 +6,7 @@ import trimesh
 from relax.mesh.geometry import vertex_normals, face_normals
 from relax.mesh import validate_closed_surface, unique_edges, signed_volume
 from relax.mesh import remesh as rm
+from relax.mesh.quality import mesh_quality
 
 
 # ----------------------------------------------------------------------------
@@ -47,7 +48,7 @@ def edge_lengths(v, f):
 
 
 def min_angle(v, f):
-    return rm.mesh_quality(v, f)["min_angle_deg"]
+    return mesh_quality(v, f)["min_angle_deg"]
 
 
 def mean_min_angle(v, f):
@@ -98,7 +99,7 @@ def test_flips_make_the_noisy_mesh_delaunay_where_allowed(noisy):
     assert_valid(v, f2)
     assert min_angle(v, f2) >= min_angle(v, f)
     assert mean_min_angle(v, f2) > mean_min_angle(v, f) + 1.0
-    assert rm.mesh_quality(v, f2)["min_valence"] >= 3
+    assert mesh_quality(v, f2)["min_valence"] >= 3
     # converged: another call has nothing left to do
     assert rm.flip_edges(v, f2, margin=margin, max_fold_deg=fold_deg, min_valence=min_val)[1] == 0
 
@@ -320,7 +321,7 @@ def test_smoothing_respects_fixed_vertices_and_the_wall(sphere):
 def test_mesh_quality_of_a_regular_octahedron():
     v = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
     f = np.array(trimesh.convex.convex_hull(v).faces, dtype=np.int64)
-    q = rm.mesh_quality(v, f, reference_face_normals=face_normals(v, f))
+    q = mesh_quality(v, f, reference_face_normals=face_normals(v, f))
     assert q["min_angle_deg"] == pytest.approx(60.0)
     assert q["obtuse_fraction"] == 0.0
     assert q["edge_ratio"] == pytest.approx(1.0)
@@ -328,7 +329,7 @@ def test_mesh_quality_of_a_regular_octahedron():
     assert q["n_inverted"] == 0
     f_bad = f.copy()
     f_bad[:3] = f_bad[:3, ::-1]
-    assert rm.mesh_quality(v, f_bad, reference_face_normals=face_normals(v, f))["n_inverted"] == 3
+    assert mesh_quality(v, f_bad, reference_face_normals=face_normals(v, f))["n_inverted"] == 3
 
 
 def test_upkeep_is_a_no_op_on_a_good_mesh(sphere):
@@ -351,7 +352,7 @@ def test_upkeep_repairs_distorted_spheres(sphere, noisy, case):
         vd = noisy[0]
     rng = np.random.default_rng(5)
     prot = np.sort(rng.choice(len(v), 12, replace=False))
-    q0 = rm.mesh_quality(vd, f)
+    q0 = mesh_quality(vd, f)
     r = rm.upkeep(vd, f, prot, L)
     assert_valid(r.vertices, r.faces)
     assert r.changed_connectivity and r.n_flipped + r.n_split + r.n_collapsed > 0
@@ -362,10 +363,10 @@ def test_upkeep_repairs_distorted_spheres(sphere, noisy, case):
     assert (~kept).sum() <= r.n_collapsed
     # protected vertices moved only by the (small, tangential) smoothing
     assert np.linalg.norm(r.vertices[r.protected] - vd[prot], axis=1).max() < 0.5 * L
-    q = rm.mesh_quality(r.vertices, r.faces)
+    q = mesh_quality(r.vertices, r.faces)
     assert q["obtuse_fraction"] < 0.5 * q0["obtuse_fraction"]
     assert q["min_angle_deg"] >= min(q0["min_angle_deg"], 19.0)
-    assert q["max_edge"] < 1.8 * L and q["min_edge"] > 0.4 * L
+    assert q["edge_max"] < 1.8 * L and q["edge_min"] > 0.4 * L
     assert abs(r.relative_volume_change) < 1e-2      # the squash loses ~0.7 % to coarsening
     assert r.relative_volume_change == pytest.approx(
         signed_volume(r.vertices, r.faces) / signed_volume(vd, f) - 1.0)

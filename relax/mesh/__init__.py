@@ -6,6 +6,7 @@
   vertex rings of a face array, each computed once
 - :mod:`.geometry` — numba kernels: normals, areas, cotangents, curvatures, volume
 - :mod:`.defects` — :class:`Defects` (disclination positions and charges) and their files
+- :mod:`.quality` — triangle-quality statistics (one function, one set of keys)
 - :mod:`.remesh` — mesh upkeep during a relaxation (flips, splits, collapses, smoothing)
 - :mod:`.descriptors` — shape descriptors and the shape classes of a relaxed mesh
 """

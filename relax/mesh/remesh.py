@@ -42,7 +42,6 @@ __all__ = [
     "split_long_edges",
     "collapse_short_edges",
     "tangential_smoothing",
-    "mesh_quality",
     "upkeep",
     "UpkeepResult",
 ]
@@ -837,56 +836,6 @@ def tangential_smoothing(vertices, faces, iterations=3, step=0.5, protected=None
             # wall is impenetrable, so clip them onto it (as the driver does)
             np.minimum(V[:, 2], float(wall_z), out=V[:, 2])
     return V
-
-
-def mesh_quality(vertices, faces, reference_face_normals=None):
-    """Triangle-quality summary.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-    faces : (m, 3) int64
-    reference_face_normals : (m, 3) float64, optional
-        A face counts as inverted when its normal has a non-positive component
-        along the reference.
-
-    Returns
-    -------
-    dict
-        ``min_angle_deg``, ``max_angle_deg``, ``obtuse_fraction``,
-        ``edge_ratio`` (max / min edge length), ``min_edge``, ``max_edge``,
-        ``mean_edge``, ``min_valence``, ``max_valence``, and ``n_inverted``
-        (only with a reference).
-    """
-    V = np.ascontiguousarray(vertices, dtype=np.float64)
-    F = np.ascontiguousarray(faces, dtype=np.int64)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    cr = np.cross(b - a, c - a)
-    crn = np.linalg.norm(cr, axis=1)
-    ang = np.empty((len(F), 3))
-    for k, (p, q, r) in enumerate(((a, b, c), (b, c, a), (c, a, b))):
-        u, w = q - p, r - p
-        ang[:, k] = np.arctan2(crn, np.einsum("ij,ij->i", u, w))
-    edges = unique_edges(F)[0]
-    L = np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
-    valence = np.bincount(edges.ravel(), minlength=len(V))
-    out = {
-        "min_angle_deg": float(np.degrees(ang.min())),
-        "max_angle_deg": float(np.degrees(ang.max())),
-        "obtuse_fraction": float(np.mean(ang.max(axis=1) > np.pi / 2)),
-        "edge_ratio": float(L.max() / L.min()) if L.min() > 0 else float("inf"),
-        "min_edge": float(L.min()),
-        "max_edge": float(L.max()),
-        "mean_edge": float(L.mean()),
-        "min_valence": int(valence.min()),
-        "max_valence": int(valence.max()),
-    }
-    if reference_face_normals is not None:
-        ref = np.asarray(reference_face_normals, dtype=np.float64)
-        if ref.shape != F.shape:
-            raise ValueError("reference_face_normals must have shape (m, 3)")
-        out["n_inverted"] = int(np.sum(np.einsum("ij,ij->i", cr, ref) <= 0))
-    return out
 
 
 @dataclass(frozen=True, eq=False)

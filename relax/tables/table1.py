@@ -14,6 +14,7 @@ import numpy as np
 
 from ..mesh import geometry as geo
 from ..mesh.defects import Defects, read_defects, snap_to_vertices
+from ..mesh.quality import mesh_quality
 from ..energy.spontaneous import spontaneous_curvature_energy
 from ..energy.terms import CONVENTIONS, TERMS
 from ..energy.total import energy_terms, normalise_to_unit_radius
@@ -21,35 +22,10 @@ from ..io.meshio_io import read_mesh
 from shapes.defects import DEFAULT_CORE
 from shapes.names import TEMPLATE_NAMES
 
-__all__ = ["mesh_statistics", "table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
+__all__ = ["table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
 
 #: Finest default template resolution (Table 1 calibration), see shapes.templates.
 DEFAULT_VERTICES = 40962
-
-
-def mesh_statistics(vertices, faces):
-    """Triangle-quality numbers of a mesh.
-
-    Returns
-    -------
-    dict
-        ``vertices``, ``faces``, ``obtuse_fraction`` (faces with an angle above
-        90 degrees), ``min_angle_deg``, ``edge_min``, ``edge_mean``, ``edge_max``
-        (at the mesh's own scale).
-    """
-    cot = geo.cotangents(vertices, faces)
-    f = np.asarray(faces)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    lengths = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
-    return {
-        "vertices": int(len(vertices)),
-        "faces": int(len(f)),
-        "obtuse_fraction": float(np.mean((cot < 0).any(axis=1))),
-        "min_angle_deg": float(np.degrees(np.arctan2(1.0, cot.max()))),
-        "edge_min": float(lengths.min()),
-        "edge_mean": float(lengths.mean()),
-        "edge_max": float(lengths.max()),
-    }
 
 
 def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention="signed", phi=None,
@@ -84,7 +60,7 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
     row["Phi"] = float(terms["Phi"])
     row["vertices"] = int(len(vertices))
     row["R_input"] = float(terms["R"])
-    row["stats"] = mesh_statistics(v1, faces)
+    row["stats"] = mesh_quality(v1, faces)
     if keep_stress:
         row["stress"] = terms["stress"]
     return row
