@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from relax.mesh.geometry import equivalent_radius
 from relax.mesh.topology import Topology
 
 from .polyhedra import UNIT_VOLUME, hexagonal_prism, icosahedron, steiner_quantities
@@ -258,7 +259,7 @@ def icosahedron_core(rho, volume=UNIT_VOLUME):
         rounding-off by ``rho`` gives the surface, and the Steiner closed forms
         under ``steiner`` (see :func:`steiner`).
     """
-    R = np.cbrt(3.0 * volume / (4.0 * np.pi))
+    R = equivalent_radius(volume)
     rho = _check_rho(rho, R, "the icosahedron")
     v0, f0, _ = icosahedron(volume)
     s0 = steiner_quantities(v0, f0)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .fused import _arrays
+from ..mesh.geometry import as_arrays
 
 __all__ = ["buoyancy_energy", "buoyancy_energy_and_gradient"]
 
@@ -90,7 +90,7 @@ def buoyancy_energy(vertices, faces, z_wall=None):
     float
         ``4 pi R^4 / 3`` for a sphere touching the wall.
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     zw, _ = _wall(v, z_wall)
     return float(_buoyancy_value_grad(v, f, zw, -1, False)[0])
 
@@ -114,7 +114,7 @@ def buoyancy_energy_and_gradient(vertices, faces, z_wall=None):
     energy : float
     gradient : (n, 3) float64
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     zw, top = _wall(v, z_wall)
     e, g = _buoyancy_value_grad(v, f, zw, top, True)
     return float(e), g

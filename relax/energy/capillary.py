@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .fused import _arrays
+from ..mesh.geometry import as_arrays
 
 __all__ = ["capillary_energy", "capillary_energy_and_gradient"]
 
@@ -54,7 +54,7 @@ def capillary_energy(vertices, faces):
     -------
     float
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return float(_area_value_grad(v, f, False)[0])
 
 
@@ -66,6 +66,6 @@ def capillary_energy_and_gradient(vertices, faces):
     energy : float
     gradient : (n, 3) float64
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     e, g = _area_value_grad(v, f, True)
     return float(e), g

@@ -56,6 +56,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from ..mesh.geometry import as_arrays
+
 __all__ = ["FUSED_OUTPUTS", "FusedWorkspace", "geometric_energies_and_gradients"]
 
 #: Order of the entries of ``values`` returned by
@@ -548,11 +550,6 @@ def _fused_parallel(v, f, wW, wH, wC, wG, z_wall, top, adj, g, gV, values,
 # ----------------------------------------------------------------------------
 # public wrapper
 # ----------------------------------------------------------------------------
-def _arrays(vertices, faces):
-    return (np.ascontiguousarray(vertices, dtype=np.float64),
-            np.ascontiguousarray(faces, dtype=np.int64))
-
-
 class FusedWorkspace:
     """Reusable buffers for :func:`geometric_energies_and_gradients`.
 
@@ -642,7 +639,7 @@ def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontane
     volume_gradient : (n, 3) float64
         ``dV/dx``.
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     if z_wall is None:
         top = int(np.argmax(v[:, 2]))
         zw = float(v[top, 2])

@@ -26,7 +26,8 @@ cotangents and edge vectors of ``Y`` and through ``N_i = sum_{t ∋ i} c_t``,
 """
 from __future__ import annotations
 
-from .fused import _arrays, _curvature_value_grad, _curvature_values
+from ..mesh.geometry import as_arrays
+from .fused import _curvature_value_grad, _curvature_values
 from .terms import CONVENTIONS
 
 __all__ = [
@@ -58,7 +59,7 @@ def spontaneous_curvature_energy(vertices, faces, convention="signed"):
             f"unknown convention {convention!r} for the spontaneous-curvature energy; "
             f"expected one of {CONVENTIONS}"
         )
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     _, signed, unsigned = _curvature_values(v, f)
     return float(signed if convention == "signed" else unsigned)
 
@@ -78,6 +79,6 @@ def spontaneous_curvature_energy_and_gradient(vertices, faces):
         ``dE/dx_i``, exact wherever every ``N_i != 0`` (the energy is smooth
         there; the mixed areas do not enter).
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     _, e, _, g = _curvature_value_grad(v, f, 0.0, 1.0, 0.0)
     return float(e), g

@@ -16,13 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mesh import geometry as geo
+from ..mesh.geometry import normalise_to_unit_radius
 from .buoyancy import buoyancy_energy
 from .capillary import capillary_energy
 from .spontaneous import spontaneous_curvature_energy
 from .terms import CONVENTIONS, TERMS
 from .willmore import willmore_energy
 
+# TERMS, CONVENTIONS (relax.energy.terms) and normalise_to_unit_radius (relax.mesh.geometry) are
+# imported here for the callers that have always found them in this module.
 __all__ = ["TERMS", "CONVENTIONS", "Parameters", "combine", "energy_terms", "normalise_to_unit_radius"]
 
 
@@ -79,23 +81,6 @@ def combine(terms, params: Parameters) -> float:
     if missing:
         raise KeyError(f"energy terms missing: {missing}")
     return float(sum(w[k] * float(terms[k]) for k in TERMS))
-
-
-def normalise_to_unit_radius(vertices, faces):
-    """Centre at the vertex centroid and scale to R = 1.
-
-    Returns
-    -------
-    vertices : (n, 3) float64
-    R : float
-        The equivalent radius of the input.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    vol = geo.enclosed_volume(v, faces)
-    if not vol > 0:
-        raise ValueError(f"enclosed volume must be positive, got {vol}")
-    R = float(np.cbrt(3.0 * vol / (4.0 * np.pi)))
-    return (v - v.mean(axis=0)) / R, R
 
 
 def energy_terms(vertices, faces, defects=None, defect_vertices=None, *, convention="signed",

@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..mesh.geometry import enclosed_volume
-from .fused import _arrays
+from ..mesh.geometry import as_arrays, enclosed_volume
 
 __all__ = ["volume", "volume_and_gradient"]
 
@@ -70,6 +69,6 @@ def volume_and_gradient(vertices, faces):
     volume : float
     gradient : (n, 3) float64
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     vol, g = _volume_value_grad(v, f, True)
     return float(vol), g

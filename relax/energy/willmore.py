@@ -26,7 +26,8 @@ the derivative of the cotangents is written out.
 """
 from __future__ import annotations
 
-from .fused import _arrays, _curvature_value_grad, _curvature_values
+from ..mesh.geometry import as_arrays
+from .fused import _curvature_value_grad, _curvature_values
 
 __all__ = ["willmore_energy", "willmore_energy_and_gradient"]
 
@@ -45,7 +46,7 @@ def willmore_energy(vertices, faces):
     float
         Raw value (it is scale invariant); ``8 pi`` for a fine sphere.
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return float(_curvature_values(v, f)[0])
 
 
@@ -64,6 +65,6 @@ def willmore_energy_and_gradient(vertices, faces):
         ``dE/dx_i``; on obtuse faces it is the derivative of the mixed-area
         branch in force (the energy is only piecewise smooth).
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     e, _, _, g = _curvature_value_grad(v, f, 1.0, 0.0, 0.0)
     return float(e), g

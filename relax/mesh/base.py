@@ -20,6 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .geometry import as_arrays, enclosed_volume, equivalent_radius
 from .topology import Topology
 
 __all__ = [
@@ -41,32 +42,16 @@ class MeshError(ValueError):
 
 
 def _as_arrays(vertices, faces):
-    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
     f = np.asarray(faces)
     if f.size and not np.issubdtype(f.dtype, np.integer):
         if not np.all(np.isfinite(f)) or not np.all(f == np.round(f)):
             raise MeshError("faces must hold integer vertex indices")
-    f = np.ascontiguousarray(f.astype(np.int64))
-    return v, f
+    return as_arrays(vertices, f)
 
 
-def signed_volume(vertices, faces):
-    """Volume enclosed by the triangles (positive for outward orientation).
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-    faces : (m, 3) int64
-
-    Returns
-    -------
-    float
-        ``sum(a . (b x c)) / 6`` over faces ``(a, b, c)``.
-    """
-    a = vertices[faces[:, 0]]
-    b = vertices[faces[:, 1]]
-    c = vertices[faces[:, 2]]
-    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+#: Volume enclosed by the triangles (positive for outward orientation), ``sum a . (b x c) / 6``:
+#: :func:`relax.mesh.geometry.enclosed_volume` under the name this module has always exported.
+signed_volume = enclosed_volume
 
 
 def unique_edges(faces):
@@ -256,4 +241,4 @@ class Mesh:
     @property
     def radius(self) -> float:
         """Equivalent-volume radius R = (3V / 4 pi)^(1/3)."""
-        return float(np.cbrt(3.0 * self.volume / (4.0 * np.pi)))
+        return equivalent_radius(self.volume)

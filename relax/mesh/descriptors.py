@@ -71,7 +71,7 @@ def shape_descriptors(vertices, faces, H=None, areas=None):
         H = geo.mean_curvature(v, faces, areas=areas)
     A = float(areas.sum())
     V = geo.enclosed_volume(v, faces)
-    R = float(np.cbrt(3 * V / (4 * np.pi))) if V > 0 else float("nan")
+    R = geo.equivalent_radius(V) if V > 0 else float("nan")
     c = (areas[:, None] * v).sum(0) / A
     d = v - c
     G = (areas[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / A

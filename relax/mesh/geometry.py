@@ -46,7 +46,10 @@ __all__ = [
     "angle_deficit",
     "surface_area",
     "enclosed_volume",
+    "equivalent_radius",
+    "normalise_to_unit_radius",
     "buoyancy_integral",
+    "as_arrays",
 ]
 
 
@@ -219,7 +222,12 @@ def _wall_moments(v, f, z_wall):
 # ----------------------------------------------------------------------------
 # public wrappers
 # ----------------------------------------------------------------------------
-def _arrays(vertices, faces):
+def as_arrays(vertices, faces):
+    """The arrays a kernel takes: contiguous ``vertices (n, 3) float64``, ``faces (m, 3) int64``.
+
+    Coercion only (no copy when the input already is such an array, no validation): the one
+    converter of every public wrapper of the kernels, here and in :mod:`relax.energy`.
+    """
     return (np.ascontiguousarray(vertices, dtype=np.float64),
             np.ascontiguousarray(faces, dtype=np.int64))
 
@@ -236,26 +244,26 @@ def face_areas(vertices, faces):
     -------
     (m,) float64
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return 0.5 * np.linalg.norm(_face_cross(v, f), axis=1)
 
 
 def face_normals(vertices, faces):
     """Unit outward face normals, (m, 3) float64."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     c = _face_cross(v, f)
     return c / np.linalg.norm(c, axis=1)[:, None]
 
 
 def cotangents(vertices, faces):
     """Cotangent of the interior angle at each corner, (m, 3) float64."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return _cotangents(v, f)
 
 
 def mixed_voronoi_areas(vertices, faces):
     """Mixed Voronoi vertex areas (Meyer et al. 2003), (n,) float64; they sum to the area."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return _face_geometry(v, f)[1]
 
 
@@ -270,7 +278,7 @@ def cotan_laplacian(vertices, faces):
     -------
     scipy.sparse.csr_matrix, (n, n) float64
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     n = len(v)
     cot = _cotangents(v, f)
     rows = np.concatenate([f[:, 1], f[:, 2], f[:, 2], f[:, 0], f[:, 0], f[:, 1]])
@@ -283,13 +291,13 @@ def cotan_laplacian(vertices, faces):
 
 def mean_curvature_vectors(vertices, faces):
     """``Y_i = sum_j (cot a_ij + cot b_ij)(x_i - x_j) = 4 A_i H_i n_i``, (n, 3) float64."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return _mean_curvature_vectors(v, f, _cotangents(v, f))
 
 
 def vertex_normals(vertices, faces):
     """Unit area-weighted vertex normals, (n, 3) float64."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     N = _vertex_normals(len(v), f, _face_cross(v, f))
     return N / np.linalg.norm(N, axis=1)[:, None]
 
@@ -307,7 +315,7 @@ def mean_curvature(vertices, faces, areas=None):
     ``H_i = Y_i . u_i / (4 A_i)`` with ``u_i`` the unit area-weighted vertex
     normal (the projection of the mean-curvature vector on the normal).
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     cross = _face_cross(v, f)
     if areas is None:
         cot, areas, _ = _face_geometry(v, f)
@@ -320,7 +328,7 @@ def mean_curvature(vertices, faces, areas=None):
 
 def integrated_mean_curvature_vertex(vertices, faces, signed=True):
     """``sum_i H_i A_i = sum_i Y_i . u_i / 4`` (signed) or ``sum_i |Y_i| / 4`` (unsigned)."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     cot = _cotangents(v, f)
     Y = _mean_curvature_vectors(v, f, cot)
     if not signed:
@@ -336,14 +344,14 @@ def integrated_mean_curvature_edges(vertices, faces):
     :attr:`~relax.mesh.topology.Topology.wings`; raises ValueError unless the mesh is closed,
     consistently oriented and edge-manifold.
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     t = Topology(f, len(v))
     return float(_edge_dihedral_sum(v, t.edges, t.wings))
 
 
 def angle_deficit(vertices, faces):
     """Integrated Gaussian curvature per vertex, ``2 pi - sum of angles``, (n,) float64."""
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     return _face_geometry(v, f)[2]
 
 
@@ -353,9 +361,34 @@ def surface_area(vertices, faces):
 
 
 def enclosed_volume(vertices, faces):
-    """Signed enclosed volume (positive for outward faces)."""
-    v, f = _arrays(vertices, faces)
+    """Signed enclosed volume (positive for outward faces): ``sum a . (b x c) / 6`` over faces.
+
+    The one volume of the package (``relax.mesh.signed_volume`` is this function).
+    """
+    v, f = as_arrays(vertices, faces)
     return float(_wall_moments(v, f, 0.0)[0])
+
+
+def equivalent_radius(volume):
+    """``R = (3 V / 4 pi)^(1/3)``, the radius of the sphere of the same volume (the unit of length)."""
+    return float(np.cbrt(3.0 * volume / (4.0 * np.pi)))
+
+
+def normalise_to_unit_radius(vertices, faces):
+    """Centre at the vertex centroid and scale to R = 1.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    R : float
+        The equivalent radius of the input.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    vol = enclosed_volume(v, faces)
+    if not vol > 0:
+        raise ValueError(f"enclosed volume must be positive, got {vol}")
+    R = equivalent_radius(vol)
+    return (v - v.mean(axis=0)) / R, R
 
 
 def buoyancy_integral(vertices, faces, z_wall=None):
@@ -366,7 +399,7 @@ def buoyancy_integral(vertices, faces, z_wall=None):
     z_wall : float, optional
         Height of the top wall; default the highest vertex (the droplet touches it).
     """
-    v, f = _arrays(vertices, faces)
+    v, f = as_arrays(vertices, faces)
     if z_wall is None:
         z_wall = float(v[:, 2].max())
     return float(_wall_moments(v, f, float(z_wall))[1])

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .geometry import vertex_normals, face_areas
-from .base import unique_edges, signed_volume
+from .geometry import enclosed_volume, face_areas, vertex_normals
+from .base import unique_edges
 
 __all__ = [
     "flip_edges",
@@ -912,7 +912,7 @@ def upkeep(vertices, faces, protected, target_length, *, min_factor=0.5, max_fac
     V0 = np.ascontiguousarray(vertices, dtype=np.float64)
     F0 = np.ascontiguousarray(faces, dtype=np.int64)
     prot = _check_protected(protected, len(V0))
-    vol0 = signed_volume(V0, F0)
+    vol0 = enclosed_volume(V0, F0)
     lmax = max_factor * target_length
     lmin = min_factor * target_length
     st = _State(V0, F0, normals=bool(smooth_points))
@@ -926,7 +926,7 @@ def upkeep(vertices, faces, protected, target_length, *, min_factor=0.5, max_fac
                                  wall_z=wall_z, wall_tol=wall_tol)
         F, nf2 = flip_edges(V, F, flip_passes, margin=flip_margin, max_fold_deg=max_fold_deg)
         nf += nf2
-    vol1 = signed_volume(V, F)
+    vol1 = enclosed_volume(V, F)
     return UpkeepResult(
         vertices=V, faces=F, old_to_new=o2n, protected=new_prot,
         n_flipped=int(nf), n_split=int(ns), n_collapsed=int(nc),

@@ -98,7 +98,7 @@ import scipy.sparse.linalg as spl
 from numba import njit
 
 from ..mesh.defects import Defects
-from ..mesh.geometry import _face_geometry, enclosed_volume
+from ..mesh.geometry import _face_geometry, as_arrays, enclosed_volume, equivalent_radius
 from ..mesh.topology import Topology
 
 __all__ = [
@@ -997,9 +997,8 @@ def _check_defects(defects, defect_vertices, n):
     return np.ascontiguousarray(dv, dtype=np.int64), np.ascontiguousarray(s0), s1
 
 
-def _arrays(vertices, faces):
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    f = np.ascontiguousarray(faces, dtype=np.int64)
+def _checked_arrays(vertices, faces):
+    v, f = as_arrays(vertices, faces)
     if v.ndim != 2 or v.shape[1] != 3:
         raise StressError(f"vertices must have shape (n, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3:
@@ -1013,7 +1012,7 @@ def _radius(v, f):
     vol = enclosed_volume(v, f)
     if not vol > 0:
         raise StressError(f"enclosed volume is {vol:.3g}; faces must be oriented outward")
-    return float(np.cbrt(3.0 * vol / (4.0 * np.pi))), vol
+    return equivalent_radius(vol), vol
 
 
 def charge_density(vertices, faces, defects, defect_vertices, areas=None):
@@ -1037,7 +1036,7 @@ def charge_density(vertices, faces, defects, defect_vertices, areas=None):
     eta1 : (n,) float64
         Flux coefficient, ``sum = 0``.
     """
-    v, f = _arrays(vertices, faces)
+    v, f = _checked_arrays(vertices, faces)
     dv, s0, s1 = _check_defects(defects, defect_vertices, len(v))
     if areas is None:
         areas = _face_geometry(v, f)[1]
@@ -1144,7 +1143,7 @@ class StressSolver:
 
     def __init__(self, vertices, faces, defects, defect_vertices, leaf=64, reuse=True, tol=1e-13,
                  tol_adjoint=1e-12, refactor_contraction=0.03, refactor_apply=10, max_apply=25, perm=None):
-        v, f = _arrays(vertices, faces)
+        v, f = _checked_arrays(vertices, faces)
         self.n = n = len(v)
         self.faces = f = f.copy()          # own copies: callers may reuse their arrays
         self.defects = defects

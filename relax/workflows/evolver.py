@@ -61,7 +61,7 @@ import time
 
 import numpy as np
 
-from ..mesh.base import signed_volume
+from ..mesh.geometry import as_arrays, enclosed_volume
 from ..mesh.topology import Topology
 
 __all__ = ["UNIT_VOLUME", "evolver_executable", "evolver_available", "evolver_energy_parameters",
@@ -131,8 +131,7 @@ def evolver_energy_parameters(r, gamma):
 
 
 def _check_mesh(vertices, faces):
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    f = np.ascontiguousarray(faces, dtype=np.int64)
+    v, f = as_arrays(vertices, faces)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
         raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
@@ -200,7 +199,7 @@ def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
     if not (math.isfinite(volume) and volume > 0):
         raise ValueError(f"volume must be positive, got {volume}")
     edges, loops = _edges_and_loops(f)
-    vol0 = signed_volume(v, f)
+    vol0 = enclosed_volume(v, f)
     if not vol0 > 0:
         raise ValueError(f"enclosed volume {vol0} is not positive: faces must be oriented outward")
     out = [
