@@ -10,19 +10,22 @@ too.  Energy tables (:mod:`relax.tables`) read this format directly.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..mesh import geometry as geo
+from ..mesh.base import Mesh
 from ..mesh.defects import Defects, read_defects, snap_to_vertices
 from ..mesh.quality import mesh_quality
 from ..energy.spontaneous import spontaneous_curvature_energy
 from ..energy.terms import CONVENTIONS, TERMS
 from ..energy.total import energy_terms, normalise_to_unit_radius
 from ..io.meshio_io import read_mesh
-from shapes.defects import DEFAULT_CORE
+from shapes.defects import DEFAULT_CORE, icosahedral_defects
 from shapes.names import TEMPLATE_NAMES
 
-__all__ = ["table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
+__all__ = ["table_row", "compute_table", "read_droplet", "MeshDroplet", "mesh_row", "DEFAULT_VERTICES"]
 
 #: Finest default template resolution (Table 1 calibration), see shapes.templates.
 DEFAULT_VERTICES = 40962
@@ -102,8 +105,32 @@ def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=DEFAULT_C
     return out
 
 
-def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, phi=None):
-    """Table 1 numbers of one external mesh.
+@dataclass(frozen=True, eq=False)
+class MeshDroplet:
+    """A droplet read from files (:func:`read_droplet`).
+
+    Attributes
+    ----------
+    mesh : relax.mesh.Mesh
+        As read and validated (``mesh.flipped`` tells whether it was re-oriented).
+    vertices : (n, 3) float64
+        ``mesh.vertices`` centred at their centroid and scaled to R = 1.
+    defects : Defects
+    defect_vertices : (k,) int64
+        The vertex nearest in direction (from the centre) to each defect, on ``vertices``.
+    defects_source : str
+        The defect file, or ``"icosahedral layout (default)"``.
+    """
+
+    mesh: Mesh
+    vertices: np.ndarray
+    defects: Defects
+    defect_vertices: np.ndarray
+    defects_source: str
+
+
+def read_droplet(mesh_path, defects_path=None, *, core=None) -> MeshDroplet:
+    """Read a closed mesh and its defects, scale it to R = 1 and snap the defects to its vertices.
 
     Parameters
     ----------
@@ -115,21 +142,15 @@ def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, ph
     core : float, optional
         Override every defect's core size (units of R).
 
-    Returns
-    -------
-    row : dict
-        As :func:`table_row`, plus ``mesh``, ``defects``, ``flipped``.
-    mesh : relax.mesh.Mesh
-    defects : Defects
-    defect_vertices : (k,) int64
+    Raises
+    ------
+    relax.mesh.MeshError, relax.mesh.defects.DefectError, ValueError (a bad ``core``)
     """
     mesh = read_mesh(mesh_path)
     if defects_path is not None:
         defects = read_defects(defects_path)
         source = str(defects_path)
     else:
-        from shapes.defects import icosahedral_defects
-
         defects = icosahedral_defects()
         source = "icosahedral layout (default)"
     if core is not None:
@@ -138,7 +159,27 @@ def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, ph
         defects = defects.with_core(core)
     v1, _ = normalise_to_unit_radius(mesh.vertices, mesh.faces)
     dv = snap_to_vertices(defects.positions, v1, center=np.zeros(3))
-    row = table_row(mesh.vertices, mesh.faces, defects, dv, convention=convention, phi=phi,
+    return MeshDroplet(mesh, v1, defects, dv, source)
+
+
+def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, phi=None):
+    """Table 1 numbers of one external mesh.
+
+    Parameters
+    ----------
+    mesh_path, defects_path, core
+        As :func:`read_droplet`.
+
+    Returns
+    -------
+    row : dict
+        As :func:`table_row`, plus ``mesh``, ``defects``, ``flipped``.
+    mesh : relax.mesh.Mesh
+    defects : Defects
+    defect_vertices : (k,) int64
+    """
+    d = read_droplet(mesh_path, defects_path, core=core)
+    row = table_row(d.mesh.vertices, d.mesh.faces, d.defects, d.defect_vertices, convention=convention, phi=phi,
                     keep_stress=True)
-    row.update(mesh=str(mesh_path), defects=source, flipped=bool(mesh.flipped))
-    return row, mesh, defects, dv
+    row.update(mesh=str(mesh_path), defects=d.defects_source, flipped=bool(d.mesh.flipped))
+    return row, d.mesh, d.defects, d.defect_vertices

@@ -35,10 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh import geometry as geo
-from ..mesh.defects import Defects, read_defects, snap_to_vertices
-from ..energy.total import Parameters, normalise_to_unit_radius
-from ..io.meshio_io import atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
+from ..mesh.defects import Defects
+from ..energy.total import Parameters
+from ..io.meshio_io import atomic_write_text, to_json, write_json, write_pvd, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
+from ..tables.table1 import read_droplet
 
 __all__ = ["RunConfig", "ConfigError", "prepare_run", "run_relaxation", "load_config_file"]
 
@@ -190,17 +191,10 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
         defects, dv = t.defects, np.array(t.defect_vertices)
         meta = {"template": t.meta}
     else:
-        mesh = read_mesh(config.mesh)
-        v, _ = normalise_to_unit_radius(mesh.vertices, mesh.faces)
-        f = np.array(mesh.faces)
-        if config.defects is not None:
-            defects = read_defects(config.defects).with_core(config.core)
-        else:
-            from shapes.defects import icosahedral_defects
-
-            defects = icosahedral_defects(core=config.core)
-        dv = snap_to_vertices(defects.positions, v, center=np.zeros(3))
-        meta = {"mesh": str(config.mesh), "flipped": bool(mesh.flipped)}
+        d = read_droplet(config.mesh, config.defects, core=config.core)
+        v, f = d.vertices, np.array(d.mesh.faces)
+        defects, dv = d.defects, d.defect_vertices
+        meta = {"mesh": str(config.mesh), "flipped": bool(d.mesh.flipped)}
     fp = _fingerprint(v, f, dv, config)
     _check_writable(out)
     ck = out / "checkpoint.npz"
