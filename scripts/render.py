@@ -12,11 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from relax.viz.render import render_field
-from relax.stress import solve_stress
+from relax.viz.render import render_sigma2
 from relax.tables import SHAPES
 from shapes.defects import DEFAULT_CORE
-from shapes.templates import make_template
 
 
 def main(argv=None):
@@ -31,16 +29,9 @@ def main(argv=None):
         raise SystemExit(f"error: --vertices must be positive, got {args.vertices}")
     args.out.mkdir(parents=True, exist_ok=True)
     for name in SHAPES:
-        t = make_template(name, n_vertices=args.vertices, core=args.core)
-        v, f = t.mesh.vertices, t.mesh.faces
-        res = solve_stress(v, f, t.defects, t.defect_vertices)
         out = args.out / f"sigma2_{name}.png"
-        s2 = res.sigma**2
         try:
-            render_field(out, v, f, s2, label="sigma^2 (dimensionless, log scale)",
-                         title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}, core r0 = {args.core} R",
-                         cmap="inferno", clim=(s2.max() * 1e-4, s2.max()), log_scale=True,
-                         overwrite=args.overwrite)
+            render_sigma2(out, name, args.vertices, core=args.core, overwrite=args.overwrite)
         except FileExistsError as exc:
             print(f"error: {exc} (use --overwrite)", file=sys.stderr)
             return 2

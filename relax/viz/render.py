@@ -8,7 +8,11 @@ import os
 
 import numpy as np
 
-__all__ = ["render_field", "to_polydata"]
+from ..stress.poisson import solve_stress
+from shapes.defects import DEFAULT_CORE
+from shapes.templates import make_template
+
+__all__ = ["render_field", "render_sigma2", "to_polydata"]
 
 
 def _quiet_vtk():
@@ -79,3 +83,31 @@ def render_field(path, vertices, faces, values, *, label="", title=None, cmap="v
     pl.close()
     os.replace(tmp, path)
     return path
+
+
+def render_sigma2(path, name, n_vertices, *, core=DEFAULT_CORE, overwrite=False):
+    """Write a PNG of sigma^2 on a template at the optimal screening flux (the paper's Fig. 2a-c).
+
+    Parameters
+    ----------
+    path : path-like
+        Output PNG (refuses to overwrite unless ``overwrite``).
+    name : {"sphere", "icosahedron", "platelet"}
+    n_vertices : int
+        Template resolution.
+    core : float
+        Defect core size in units of R.
+
+    Returns
+    -------
+    relax.stress.StressResult
+        The stress that was drawn.
+    """
+    t = make_template(name, n_vertices=n_vertices, core=core)
+    v, f = t.mesh.vertices, t.mesh.faces
+    res = solve_stress(v, f, t.defects, t.defect_vertices)
+    s2 = res.sigma**2
+    render_field(path, v, f, s2, label="sigma^2 (dimensionless, log scale)",
+                 title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}, core r0 = {core} R", cmap="inferno",
+                 clim=(s2.max() * 1e-4, s2.max()), log_scale=True, overwrite=overwrite)
+    return res

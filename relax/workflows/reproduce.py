@@ -136,21 +136,14 @@ def _figure_stage(out, tables):
 
 
 def _render_stage(out, vertices):
-    from ..viz.render import render_field
-    from ..stress.poisson import solve_stress
-    from shapes.templates import make_template
+    from ..viz.render import render_sigma2
 
     for name in TEMPLATE_NAMES:
         p = out / f"sigma2_{name}.png"
         if p.exists():
             continue
-        t = make_template(name, n_vertices=vertices)
-        res = solve_stress(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices)
-        s2 = res.sigma**2
         try:
-            render_field(p, t.mesh.vertices, t.mesh.faces, s2, label="sigma^2 (log scale)",
-                         title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}", cmap="inferno",
-                         clim=(s2.max() * 1e-4, s2.max()), log_scale=True)
+            render_sigma2(p, name, vertices)
         except Exception as exc:  # a picture must not lose the job
             log.warning("could not render %s: %s", p, exc)
 
