@@ -96,10 +96,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 from numba import njit
+from numba.cpython.unsafe.tuple import tuple_setitem
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..mesh.defects import Defects
 from ..mesh.geometry import _face_geometry, as_arrays, enclosed_volume, equivalent_radius
 from ..mesh.topology import Topology
+from .sparse import ldl_solve, pcg, sorted_diagonal_first, spmv
 
 __all__ = [
     "StressResult",
@@ -143,272 +146,7 @@ def _fill_laplacian(cot, f, slot_ij, slot_ji, slot_diag, nnz):
     return data
 
 
-# -- stale-factor preconditioned conjugate gradients --------------------------
-@njit(cache=True)
-def _ldl_apply(Lp, Li, Lx, Dinv, B):
-    """In place ``B <- (L D L^T)^-1 B`` for (N, 1) or (N, 2) ``B``.
-
-    ``L`` is unit lower triangular in CSC form with the diagonal stored first
-    in each column (it is skipped); ``Dinv`` is ``1 / diag(D)``.
-    """
-    N = B.shape[0]
-    if B.shape[1] == 2:
-        for j in range(N):
-            b0 = B[j, 0]
-            b1 = B[j, 1]
-            for k in range(Lp[j] + 1, Lp[j + 1]):
-                i = Li[k]
-                l = Lx[k]
-                B[i, 0] -= l * b0
-                B[i, 1] -= l * b1
-        for j in range(N - 1, -1, -1):
-            s0 = B[j, 0] * Dinv[j]
-            s1 = B[j, 1] * Dinv[j]
-            for k in range(Lp[j] + 1, Lp[j + 1]):
-                i = Li[k]
-                l = Lx[k]
-                s0 -= l * B[i, 0]
-                s1 -= l * B[i, 1]
-            B[j, 0] = s0
-            B[j, 1] = s1
-    else:
-        for c in range(B.shape[1]):
-            for j in range(N):
-                b0 = B[j, c]
-                for k in range(Lp[j] + 1, Lp[j + 1]):
-                    B[Li[k], c] -= Lx[k] * b0
-            for j in range(N - 1, -1, -1):
-                s0 = B[j, c] * Dinv[j]
-                for k in range(Lp[j] + 1, Lp[j + 1]):
-                    s0 -= Lx[k] * B[Li[k], c]
-                B[j, c] = s0
-
-
-@njit(cache=True)
-def _sorted_diagonal_first(Lp, Li):
-    """Whether each CSC column has ascending rows starting with its diagonal."""
-    for j in range(Lp.shape[0] - 1):
-        if Lp[j + 1] <= Lp[j] or Li[Lp[j]] != j:
-            return False
-        for k in range(Lp[j] + 1, Lp[j + 1]):
-            if Li[k] <= Li[k - 1]:
-                return False
-    return True
-
-
-@njit(cache=True)
-def _spmv(indptr, indices, data, X, Y):
-    """``Y <- M X`` for the symmetric matrix ``M`` in CSC form, (N, r) arrays.
-
-    Column ``j`` of ``M`` is its row ``j``: each entry of ``Y`` is a gathered
-    dot product (no scattered stores); two and four columns are unrolled.
-    """
-    N, r = X.shape
-    if r == 2:
-        for j in range(N):
-            s0 = 0.0
-            s1 = 0.0
-            for k in range(indptr[j], indptr[j + 1]):
-                i = indices[k]
-                m = data[k]
-                s0 += m * X[i, 0]
-                s1 += m * X[i, 1]
-            Y[j, 0] = s0
-            Y[j, 1] = s1
-    elif r == 4:
-        for j in range(N):
-            s0 = 0.0
-            s1 = 0.0
-            s2 = 0.0
-            s3 = 0.0
-            for k in range(indptr[j], indptr[j + 1]):
-                i = indices[k]
-                m = data[k]
-                s0 += m * X[i, 0]
-                s1 += m * X[i, 1]
-                s2 += m * X[i, 2]
-                s3 += m * X[i, 3]
-            Y[j, 0] = s0
-            Y[j, 1] = s1
-            Y[j, 2] = s2
-            Y[j, 3] = s3
-    else:
-        for j in range(N):
-            for c in range(r):
-                s = 0.0
-                for k in range(indptr[j], indptr[j + 1]):
-                    s += data[k] * X[indices[k], c]
-                Y[j, c] = s
-
-
-@njit(cache=True)
-def _spmv_y(indptr, indices, data, X, Y):
-    """Columns 2, 3 of :func:`_spmv` on (N, 4) arrays (the adjoint pieces alone)."""
-    for j in range(X.shape[0]):
-        s2 = 0.0
-        s3 = 0.0
-        for k in range(indptr[j], indptr[j + 1]):
-            i = indices[k]
-            m = data[k]
-            s2 += m * X[i, 2]
-            s3 += m * X[i, 3]
-        Y[j, 2] = s2
-        Y[j, 3] = s3
-
-
-@njit(cache=True)
-def _pcg(indptr, indices, data, Lp, Li, Lx, Dinv, B, X, tol, max_apply):
-    """Conjugate gradients on ``M X = B`` (column by column, shared preconditioner).
-
-    ``X`` holds the initial guess on entry and the solution on exit.  The
-    preconditioner is a Cholesky factor ``L D L^T`` of a nearby matrix, so the
-    preconditioned residual ``z = (L D L^T)^-1 r`` is the error ``M^-1 r`` up
-    to a relative ``e = |I - (L D L^T)^-1 M|``, and ``x + z`` has error
-    ``<= e |z|``.  CG contracts ``|z|`` by ``rho ~ e / 2`` per step, so a
-    column stops when ``min(1, 10 rho) |z| <= tol |x|`` (``rho`` the last
-    contraction, 1 before the first step) and returns ``x + z``.  Returns
-    (preconditioner applications, worst contraction, converged).
-    """
-    N, r = B.shape
-    R = np.empty((N, r))
-    Z = np.empty((N, r))
-    P = np.empty((N, r))
-    Q = np.empty((N, r))
-    _spmv(indptr, indices, data, X, Q)
-    for i in range(N):
-        for c in range(r):
-            R[i, c] = B[i, c] - Q[i, c]
-            Z[i, c] = R[i, c]
-    _ldl_apply(Lp, Li, Lx, Dinv, Z)
-    napply = 1
-    done = np.zeros(r, dtype=np.bool_)
-    rz = np.zeros(r)
-    zprev = np.zeros(r)
-    ratio = 0.0
-    for c in range(r):
-        zz = 0.0
-        xx = 0.0
-        s = 0.0
-        for i in range(N):
-            zz += Z[i, c] * Z[i, c]
-            xx += X[i, c] * X[i, c]
-            s += R[i, c] * Z[i, c]
-        zprev[c] = np.sqrt(zz)
-        rz[c] = s
-        # a zero initial guess has nothing to compare with: iterate at least once
-        if zz <= tol * tol * xx and xx > 0.0 or zz == 0.0:
-            done[c] = True
-            for i in range(N):
-                X[i, c] += Z[i, c]
-        for i in range(N):
-            P[i, c] = Z[i, c]
-    while not done.all() and napply < max_apply:
-        _spmv(indptr, indices, data, P, Q)
-        for c in range(r):
-            if done[c]:
-                for i in range(N):
-                    R[i, c] = 0.0
-                continue
-            pq = 0.0
-            for i in range(N):
-                pq += P[i, c] * Q[i, c]
-            alpha = rz[c] / pq
-            for i in range(N):
-                X[i, c] += alpha * P[i, c]
-                R[i, c] -= alpha * Q[i, c]
-        for i in range(N):
-            for c in range(r):
-                Z[i, c] = R[i, c]
-        _ldl_apply(Lp, Li, Lx, Dinv, Z)
-        napply += 1
-        for c in range(r):
-            if done[c]:
-                continue
-            zz = 0.0
-            xx = 0.0
-            s = 0.0
-            for i in range(N):
-                zz += Z[i, c] * Z[i, c]
-                xx += X[i, c] * X[i, c]
-                s += R[i, c] * Z[i, c]
-            zn = np.sqrt(zz)
-            rho = zn / zprev[c] if zprev[c] > 0.0 else 1.0
-            ratio = max(ratio, rho)
-            zprev[c] = zn
-            # error left after adding z: |E z| with |E| ~ 2 rho; trusted while rho < 0.1
-            est = zn * min(1.0, 10.0 * rho)
-            if est * est <= tol * tol * xx:
-                done[c] = True
-                for i in range(N):
-                    X[i, c] += Z[i, c]
-            else:
-                beta = s / rz[c]
-                rz[c] = s
-                for i in range(N):
-                    P[i, c] = Z[i, c] + beta * P[i, c]
-    return napply, ratio, done.all()
-
-
-@njit(cache=True)
-def _ldl_apply4(Lp, Li, Lx, Dinv, B):
-    """In place ``B <- (L D L^T)^-1 B`` for (N, 4) ``B`` (one sweep of the factor for all four)."""
-    N = B.shape[0]
-    for j in range(N):
-        b0 = B[j, 0]
-        b1 = B[j, 1]
-        b2 = B[j, 2]
-        b3 = B[j, 3]
-        for k in range(Lp[j] + 1, Lp[j + 1]):
-            i = Li[k]
-            l = Lx[k]
-            B[i, 0] -= l * b0
-            B[i, 1] -= l * b1
-            B[i, 2] -= l * b2
-            B[i, 3] -= l * b3
-    for j in range(N - 1, -1, -1):
-        d = Dinv[j]
-        s0 = B[j, 0] * d
-        s1 = B[j, 1] * d
-        s2 = B[j, 2] * d
-        s3 = B[j, 3] * d
-        for k in range(Lp[j] + 1, Lp[j + 1]):
-            i = Li[k]
-            l = Lx[k]
-            s0 -= l * B[i, 0]
-            s1 -= l * B[i, 1]
-            s2 -= l * B[i, 2]
-            s3 -= l * B[i, 3]
-        B[j, 0] = s0
-        B[j, 1] = s1
-        B[j, 2] = s2
-        B[j, 3] = s3
-
-
-@njit(cache=True)
-def _ldl_apply_y(Lp, Li, Lx, Dinv, B):
-    """In place ``B[:, 2:4] <- (L D L^T)^-1 B[:, 2:4]`` for (N, 4) ``B`` (the adjoint pieces alone)."""
-    N = B.shape[0]
-    for j in range(N):
-        b2 = B[j, 2]
-        b3 = B[j, 3]
-        for k in range(Lp[j] + 1, Lp[j + 1]):
-            i = Li[k]
-            l = Lx[k]
-            B[i, 2] -= l * b2
-            B[i, 3] -= l * b3
-    for j in range(N - 1, -1, -1):
-        d = Dinv[j]
-        s2 = B[j, 2] * d
-        s3 = B[j, 3] * d
-        for k in range(Lp[j] + 1, Lp[j + 1]):
-            i = Li[k]
-            l = Lx[k]
-            s2 -= l * B[i, 2]
-            s3 -= l * B[i, 3]
-        B[j, 2] = s2
-        B[j, 3] = s3
-
-
+# -- the joint iteration of a gradient call (the generic kernels are in .sparse) ----
 @njit(cache=True)
 def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X, tol, tol_y, max_apply):
     """The stress pieces and their adjoint pieces in one preconditioned CG iteration.
@@ -424,7 +162,7 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
     ``G x_c`` sums to zero, as the pinned system needs.  ``X`` holds the
     initial guesses on entry and the solutions on exit.
 
-    The x columns run the CG of :func:`_pcg`.  The y right-hand sides follow
+    The x columns run the CG of :func:`relax.stress.sparse.pcg`.  The y right-hand sides follow
     the current x: every change ``dx`` of ``x_c`` adds ``G dx`` to the y
     residual (which stays exact), the y step is the exact line search
     ``p.r / p.Mp`` (with the right-hand side after the x step), and the y
@@ -438,34 +176,32 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
     the contractions measured on the x columns (same matrix and
     preconditioner) and on the y columns' plain-CG steps.  So the adjoint
     ends at best one sweep after sigma; sweeps after sigma's last work on the
-    two y columns only.  Loops over the rows are fused across the columns.
+    two y columns only.  Loops over the rows are fused across the columns (x column ``c`` and
+    y column ``c + 2`` side by side; per-column sums in tuples, as in :mod:`relax.stress.sparse`).
 
     Returns (sweeps of the factor, worst contraction of the x columns,
     converged).
     """
     N = B.shape[0]
+    xy = (np.int64(0), np.int64(1), np.int64(2), np.int64(3))   # the block's columns, and the y ones
+    y = (np.int64(2), np.int64(3))                               # (int64 tuples, not literal ones)
     R = np.empty((N, 4))
     Z = np.empty((N, 4))
     P = np.zeros((N, 4))
     Q = np.empty((N, 4))
-    _spmv(indptr, indices, data, X, Q)
-    m0 = 0.0
-    m1 = 0.0
+    spmv(indptr, indices, data, X, Q, xy)
+    m = (0.0, 0.0)
     for i in range(N):
-        m0 += a[i] * X[i, 0]
-        m1 += a[i] * X[i, 1]
-    m0 /= atot
-    m1 /= atot
+        for c in range(2):
+            m = tuple_setitem(m, c, m[c] + a[i] * X[i, c])
+    m = (m[0] / atot, m[1] / atot)
     for i in range(N):
-        R[i, 0] = B[i, 0] - Q[i, 0]
-        R[i, 1] = B[i, 1] - Q[i, 1]
-        R[i, 2] = a[i] * (X[i, 0] - m0) - Q[i, 2]
-        R[i, 3] = a[i] * (X[i, 1] - m1) - Q[i, 3]
-        Z[i, 0] = R[i, 0]
-        Z[i, 1] = R[i, 1]
-        Z[i, 2] = R[i, 2]
-        Z[i, 3] = R[i, 3]
-    _ldl_apply4(Lp, Li, Lx, Dinv, Z)
+        for c in range(2):
+            R[i, c] = B[i, c] - Q[i, c]
+            R[i, c + 2] = a[i] * (X[i, c] - m[c]) - Q[i, c + 2]
+        for c in range(4):
+            Z[i, c] = R[i, c]
+    ldl_solve(Lp, Li, Lx, Dinv, Z, xy)
     napply = 1
     done = np.zeros(4, dtype=np.bool_)
     fixed = np.zeros(2, dtype=np.bool_)     # y_c's right-hand side is final
@@ -481,45 +217,33 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
     have_phi = False
     first = True
     while True:
-        # -- statistics of the new z (one pass for all columns) ---------------------------------
-        zz0 = zz1 = zz2 = zz3 = 0.0
-        xx0 = xx1 = 0.0
-        s0 = s1 = s2 = s3 = 0.0
-        az0 = az1 = 0.0
+        # -- statistics of the new z (one pass for all columns; x column c, y column c + 2) -----
+        zz = (0.0, 0.0, 0.0, 0.0)           # z . z
+        ss = (0.0, 0.0, 0.0, 0.0)           # r . z
+        xx = (0.0, 0.0)                     # x . x
+        az = (0.0, 0.0)                     # a . z of the x columns
         for i in range(N):
-            z0 = Z[i, 0]
-            z1 = Z[i, 1]
-            z2 = Z[i, 2]
-            z3 = Z[i, 3]
-            zz0 += z0 * z0
-            zz1 += z1 * z1
-            zz2 += z2 * z2
-            zz3 += z3 * z3
-            xx0 += X[i, 0] * X[i, 0]
-            xx1 += X[i, 1] * X[i, 1]
-            s0 += R[i, 0] * z0
-            s1 += R[i, 1] * z1
-            s2 += R[i, 2] * z2
-            s3 += R[i, 3] * z3
-            az0 += a[i] * z0
-            az1 += a[i] * z1
-        zzs = (zz0, zz1, zz2, zz3)
-        xxs = (xx0, xx1)
-        ss = (s0, s1, s2, s3)
+            for c in range(4):
+                z = Z[i, c]
+                zz = tuple_setitem(zz, c, zz[c] + z * z)
+                ss = tuple_setitem(ss, c, ss[c] + R[i, c] * z)
+            for c in range(2):
+                xx = tuple_setitem(xx, c, xx[c] + X[i, c] * X[i, c])
+                az = tuple_setitem(az, c, az[c] + a[i] * Z[i, c])
         for c in range(4):
             corr[c] = 0.0
-        # -- x columns: the test and the CG direction of _pcg -------------------------------
+        # -- x columns: the test and the CG direction of sparse.pcg -------------------------
         for c in range(2):
             if done[c]:
                 continue
-            zn = np.sqrt(zzs[c])
+            zn = np.sqrt(zz[c])
             if first:
-                conv = zzs[c] <= tol * tol * xxs[c] and xxs[c] > 0.0 or zzs[c] == 0.0
+                conv = zz[c] <= tol * tol * xx[c] and xx[c] > 0.0 or zz[c] == 0.0
             else:
                 rho = zn / zprev[c] if zprev[c] > 0.0 else 1.0
                 ratio = max(ratio, rho)
                 est = zn * min(1.0, 10.0 * rho)
-                conv = est * est <= tol * tol * xxs[c]
+                conv = est * est <= tol * tol * xx[c]
             zprev[c] = zn
             if conv:
                 done[c] = True
@@ -536,7 +260,7 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
             rho_y = 0.0
             for c in range(2, 4):
                 if rz[c] != 0.0 and zprev[c] > 0.0:
-                    rho_y = max(rho_y, np.sqrt(zzs[c]) / zprev[c])
+                    rho_y = max(rho_y, np.sqrt(zz[c]) / zprev[c])
             rho = max(ratio, rho_y)
             if rho == 0.0:
                 rho = 1.0
@@ -555,7 +279,7 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
         for c in range(2, 4):
             if done[c]:
                 continue
-            zprev[c] = np.sqrt(zzs[c])
+            zprev[c] = np.sqrt(zz[c])
             if fresh[c - 2] and rz[c] != 0.0:
                 beta[c] = ss[c] / rz[c]
                 rz[c] = ss[c]
@@ -567,28 +291,19 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
             if fixed[c - 2]:
                 fresh[c - 2] = True
         # -- final corrections (a finished x_c also moves y_c's right-hand side) and directions
-        mz0 = az0 / atot
-        mz1 = az1 / atot
-        c0, c1, c2, c3 = corr[0], corr[1], corr[2], corr[3]
-        b0, b1, b2, b3 = beta[0], beta[1], beta[2], beta[3]
+        mz = (az[0] / atot, az[1] / atot)
+        cr = to_fixed_tuple(corr, 4)        # corr[3] == corr[2]: the adjoint ends as a whole
+        bt = to_fixed_tuple(beta, 4)
         for i in range(N):
-            z0 = Z[i, 0]
-            z1 = Z[i, 1]
-            z2 = Z[i, 2]
-            z3 = Z[i, 3]
-            if c0 != 0.0:
-                X[i, 0] += z0
-                R[i, 2] += a[i] * (z0 - mz0)
-            if c1 != 0.0:
-                X[i, 1] += z1
-                R[i, 3] += a[i] * (z1 - mz1)
-            if c2 != 0.0:
-                X[i, 2] += z2
-                X[i, 3] += z3
-            P[i, 0] = z0 + b0 * P[i, 0]
-            P[i, 1] = z1 + b1 * P[i, 1]
-            P[i, 2] = z2 + b2 * P[i, 2]
-            P[i, 3] = z3 + b3 * P[i, 3]
+            for c in range(2):
+                if cr[c] != 0.0:
+                    X[i, c] += Z[i, c]
+                    R[i, c + 2] += a[i] * (Z[i, c] - mz[c])
+            if cr[2] != 0.0:
+                X[i, 2] += Z[i, 2]
+                X[i, 3] += Z[i, 3]
+            for c in range(4):
+                P[i, c] = Z[i, c] + bt[c] * P[i, c]
         first = False
         if done[0] and done[1] and not have_phi:
             have_phi = True
@@ -613,68 +328,48 @@ def _pcg_joint(indptr, indices, data, Lp, Li, Lx, Dinv, B, a, atot, phi_fixed, X
         if done[2] or napply >= max_apply:
             break
         # -- one step along the directions ----------------------------------------------------
-        xact = not (done[0] and done[1])
+        xact = not (done[0] and done[1])      # else the sweep works on the two y columns only
         if xact:
-            _spmv(indptr, indices, data, P, Q)
+            spmv(indptr, indices, data, P, Q, xy)
         else:
-            _spmv_y(indptr, indices, data, P, Q)
-        pq0 = pq1 = pq2 = pq3 = 0.0
-        pr2 = pr3 = 0.0
-        ap0 = ap1 = ap2 = ap3 = 0.0
-        g20 = g31 = 0.0
+            spmv(indptr, indices, data, P, Q, y)
+        pq = (0.0, 0.0, 0.0, 0.0)           # p . Mp
+        ap = (0.0, 0.0, 0.0, 0.0)           # a . p
+        pr = (0.0, 0.0)                     # p . r of the y columns
+        gp = (0.0, 0.0)                     # p_y . G p_x without the mean: sum a p_y p_x
         for i in range(N):
-            p0 = P[i, 0]
-            p1 = P[i, 1]
-            p2 = P[i, 2]
-            p3 = P[i, 3]
-            pq0 += p0 * Q[i, 0]
-            pq1 += p1 * Q[i, 1]
-            pq2 += p2 * Q[i, 2]
-            pq3 += p3 * Q[i, 3]
-            pr2 += p2 * R[i, 2]
-            pr3 += p3 * R[i, 3]
-            ai = a[i]
-            ap0 += ai * p0
-            ap1 += ai * p1
-            ap2 += ai * p2
-            ap3 += ai * p3
-            g20 += ai * p2 * p0
-            g31 += ai * p3 * p1
-        alpha[0] = rz[0] / pq0 if not done[0] and pq0 > 0.0 else 0.0
-        alpha[1] = rz[1] / pq1 if not done[1] and pq1 > 0.0 else 0.0
-        # y: exact line search against the right-hand side after this x step,
-        # p_y . (r_y + alpha_x G p_x); a zero direction (a zero start whose x is still zero) stays
-        pr2 += alpha[0] * (g20 - ap0 * ap2 / atot)
-        pr3 += alpha[1] * (g31 - ap1 * ap3 / atot)
-        alpha[2] = pr2 / pq2 if pq2 > 0.0 else 0.0
-        alpha[3] = pr3 / pq3 if pq3 > 0.0 else 0.0
-        a0, a1, a2, a3 = alpha[0], alpha[1], alpha[2], alpha[3]
-        mp0 = a0 * ap0 / atot
-        mp1 = a1 * ap1 / atot
+            for c in range(4):
+                p = P[i, c]
+                pq = tuple_setitem(pq, c, pq[c] + p * Q[i, c])
+                ap = tuple_setitem(ap, c, ap[c] + a[i] * p)
+            for c in range(2):
+                p = P[i, c + 2]
+                pr = tuple_setitem(pr, c, pr[c] + p * R[i, c + 2])
+                gp = tuple_setitem(gp, c, gp[c] + a[i] * p * P[i, c])
+        for c in range(2):
+            alpha[c] = rz[c] / pq[c] if not done[c] and pq[c] > 0.0 else 0.0
+        for c in range(2):
+            # y: exact line search against the right-hand side after this x step,
+            # p_y . (r_y + alpha_x G p_x); a zero direction (a zero start whose x is still zero) stays
+            p_r = pr[c] + alpha[c] * (gp[c] - ap[c] * ap[c + 2] / atot)
+            alpha[c + 2] = p_r / pq[c + 2] if pq[c + 2] > 0.0 else 0.0
+        al = to_fixed_tuple(alpha, 4)
+        mp = (al[0] * ap[0] / atot, al[1] * ap[1] / atot)
         for i in range(N):
-            ai = a[i]
-            d0 = a0 * P[i, 0]
-            d1 = a1 * P[i, 1]
-            X[i, 0] += d0
-            X[i, 1] += d1
-            X[i, 2] += a2 * P[i, 2]
-            X[i, 3] += a3 * P[i, 3]
-            r0 = R[i, 0] - a0 * Q[i, 0]
-            r1 = R[i, 1] - a1 * Q[i, 1]
-            r2 = R[i, 2] - a2 * Q[i, 2] + ai * d0 - ai * mp0
-            r3 = R[i, 3] - a3 * Q[i, 3] + ai * d1 - ai * mp1
-            R[i, 0] = r0
-            R[i, 1] = r1
-            R[i, 2] = r2
-            R[i, 3] = r3
-            Z[i, 0] = r0
-            Z[i, 1] = r1
-            Z[i, 2] = r2
-            Z[i, 3] = r3
+            for c in range(2):
+                d = al[c] * P[i, c]
+                X[i, c] += d
+                X[i, c + 2] += al[c + 2] * P[i, c + 2]
+                rx = R[i, c] - al[c] * Q[i, c]
+                ry = R[i, c + 2] - al[c + 2] * Q[i, c + 2] + a[i] * d - a[i] * mp[c]
+                R[i, c] = rx
+                R[i, c + 2] = ry
+                Z[i, c] = rx
+                Z[i, c + 2] = ry
         if xact:
-            _ldl_apply4(Lp, Li, Lx, Dinv, Z)
+            ldl_solve(Lp, Li, Lx, Dinv, Z, xy)
         else:
-            _ldl_apply_y(Lp, Li, Lx, Dinv, Z)
+            ldl_solve(Lp, Li, Lx, Dinv, Z, y)
         napply += 1
     return napply, ratio, bool(done[0] and done[1] and done[2])
 
@@ -1303,9 +998,9 @@ class StressSolver:
             ident = np.arange(self.N)
             if np.array_equal(lu.perm_r, ident) and np.array_equal(lu.perm_c, ident):
                 L = lu.L
-                if not _sorted_diagonal_first(L.indptr, L.indices):
+                if not sorted_diagonal_first(L.indptr, L.indices):
                     L.sort_indices()
-                if _sorted_diagonal_first(L.indptr, L.indices):   # unit diagonal first in each column
+                if sorted_diagonal_first(L.indptr, L.indices):   # unit diagonal first in each column
                     self._ldl = (L.indptr, L.indices, L.data, 1.0 / lu.U.diagonal())
             # otherwise (never seen: no pivoting, natural order) every call stays direct
         return lu
@@ -1336,7 +1031,7 @@ class StressSolver:
 
         ``joint`` (reuse path of a gradient call): the four systems in one CG
         iteration (:func:`_pcg_joint`); otherwise sigma0, sigma1 alone
-        (:func:`_pcg`, or the kept factor on the direct path).
+        (:func:`relax.stress.sparse.pcg`, or the kept factor on the direct path).
         """
         Y = None
         if not ctx["direct"]:
@@ -1352,7 +1047,7 @@ class StressSolver:
                 X = np.ascontiguousarray(X[:, :2])
             else:
                 X = np.array(self._warm[:, :2])
-                self._pcg_call(ctx, _pcg, b, X, self.tol, self.max_apply)
+                self._pcg_call(ctx, pcg, b, X, (0, 1), self.tol, self.max_apply)
         if ctx["direct"]:
             X = self._lu.solve(b)
         if self.reuse:
