@@ -29,7 +29,6 @@ fastmath and take raw contiguous arrays only.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 from relax.mesh.geometry import equivalent_radius

@@ -1,5 +1,4 @@
 """The validation sweep: identical results serial / process pool / Dask, resume after a kill, bad input."""
-import os
 import signal
 import subprocess
 import sys
@@ -8,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from relax.workflows.sweep import COLUMNS, SweepConfig, SweepError, parse_grid, read_results, run_sweep
+from relax.workflows.sweep import SweepConfig, SweepError, parse_grid, read_results, run_sweep
 
 GRID = dict(r="1,6,20", gamma="0.1,0.5,2", upsilon=4.0, pi=0.0, vertices=642, max_iter=25)
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "validate_phase_diagram.py"

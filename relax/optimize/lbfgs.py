@@ -3,9 +3,8 @@
 scipy.optimize's L-BFGS-B keeps its memory inside Fortran; to checkpoint a
 relaxation and resume it to *the same* result, the whole state (position,
 gradient, correction pairs, counters) must be data.  This module is that:
-``fun(x) -> (f, g)`` on a flat float64 array, options in one dataclass, a
-result object shaped like scipy's (``x, fun, jac, nit, nfev, success,
-status, message``) and an :class:`LBFGSState` that can be saved and restored.
+``fun(x) -> (f, g)`` on a flat float64 array, options in one dataclass and
+an :class:`LBFGSState` that can be saved and restored.
 
 Constraints enter through two optional callables:
 
@@ -23,16 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LBFGSOptions", "LBFGSState", "OptimizeResult", "lbfgs_step", "new_state", "STATUS"]
-
-#: status codes (shared by the droplet driver, which adds its own above 10)
-STATUS = {
-    0: "converged (gradient tolerance)",
-    1: "converged (relative energy change)",
-    2: "iteration cap reached",
-    3: "line search failed",
-    4: "stopped by callback",
-}
+__all__ = ["LBFGSOptions", "LBFGSState", "lbfgs_step", "new_state"]
 
 
 @dataclass(frozen=True)
@@ -120,20 +110,6 @@ class LBFGSState:
         return cls(x=np.array(a["x"], dtype=np.float64), f=float(a["f"]), g=np.array(a["g"], dtype=np.float64),
                    s=[np.array(r) for r in a["s"]], y=[np.array(r) for r in a["y"]],
                    nit=int(a["nit"]), nfev=int(a["nfev"]), f_history=[float(v) for v in a["f_history"]])
-
-
-@dataclass
-class OptimizeResult:
-    """Result in scipy's shape."""
-
-    x: np.ndarray
-    fun: float
-    jac: np.ndarray
-    nit: int
-    nfev: int
-    success: bool
-    status: int
-    message: str
 
 
 def new_state(fun, x0):

@@ -32,12 +32,11 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..mesh.descriptors import classify_shape
 from ..energy.terms import TERMS
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, write_vtu
