@@ -13,7 +13,7 @@ import pytest
 import trimesh
 
 from relax.mesh.defects import Defects, snap_to_vertices
-from relax.energy.stretching import stretching_energy, stretching_energy_and_gradient, time_stretching
+from relax.energy.stretching import stretching_energy, stretching_energy_and_gradient
 from relax.mesh.geometry import angle_deficit, cotan_laplacian, mixed_voronoi_areas
 from relax.mesh import orient_outward, signed_volume
 from relax.stress import (StressError, StressSolver, charge_density, nested_dissection_order,
@@ -294,14 +294,12 @@ def test_authors_meshes(name, e_opt, phi_opt, e_unscreened):
     assert res.curvature.sum() == pytest.approx(4 * np.pi, rel=1e-10)
 
 
-def test_authors_icosahedron_timing():
-    """E_S at optimal Phi on the 22k-vertex mesh from raw arrays, well under a second."""
+def test_authors_icosahedron_from_raw_arrays():
+    """E_S at optimal Phi on the 22k-vertex mesh from raw arrays (its time: scripts/benchmark.py stress22k)."""
     v, f = read_reference("ico5.msh")
     d = reference_defects()
     dv = snap_to_vertices(d.positions, v)
-    t = time_stretching(v, f, d, dv, repeat=3)
-    assert t["energy"] == pytest.approx(0.00133, rel=0.01)
-    assert t["fresh_s"] < 1.0, t
+    assert stretching_energy(v, f, d, dv, cache=False) == pytest.approx(0.00133, rel=0.01)
 
 
 # ----------------------------------------------------------------------------

@@ -6,7 +6,6 @@ import pytest
 import trimesh
 
 from relax.mesh.defects import Defects, snap_to_vertices
-from relax.energy.stretching import time_stretching
 from relax.mesh.geometry import cotangents
 from relax.stress import StressSolver
 from shapes.polyhedra import icosahedron
@@ -127,18 +126,6 @@ def test_gradient_is_rigidly_covariant():
         q[:, 0] *= -1
     _, g2, _ = S.energy_and_gradient(v @ q.T + 1.5)
     assert np.allclose(g2, g @ q.T, atol=1e-10 * np.abs(g).max())
-
-
-def test_gradient_speed_10k():
-    """E_S + gradient at optimal Phi on 10,242 vertices (factorisation included)."""
-    v, f = _sphere(5)
-    d = ico_defects(0.04, 0.04)
-    dv = snap_to_vertices(d.positions, v)
-    t = time_stretching(v, f, d, dv, repeat=5, gradient=True)
-    # reuse_s factorises every call (~40 ms, SuperLU ~30 ms); the stale-factor path that the
-    # relaxer sees (~13-17 ms per call, target 20 ms) is timed by scripts/benchmark.py stretching10k
-    assert t["reuse_s"] < 0.2, t
-    assert t["fresh_s"] < 0.5, t
 
 
 # ----------------------------------------------------------------------------

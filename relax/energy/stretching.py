@@ -26,13 +26,11 @@ level.  To make a resumed run bit-identical to an uninterrupted one:
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..stress.poisson import StressError, StressSolver
 
-__all__ = ["stretching_energy", "stretching_energy_and_gradient", "time_stretching",
+__all__ = ["stretching_energy", "stretching_energy_and_gradient",
            "reset_stretching_cache", "stretching_cache_state", "restore_stretching_cache"]
 
 
@@ -139,49 +137,3 @@ def stretching_energy_and_gradient(vertices, faces, defects, defect_vertices, ph
     s = _solver(vertices, faces, defects, defect_vertices, solver, cache)
     e, g, _ = s.energy_and_gradient(vertices, phi)
     return e, g
-
-
-def time_stretching(vertices, faces, defects, defect_vertices, repeat=5, gradient=False):
-    """Wall-clock timings of ``E_S`` at the optimal flux (best of ``repeat``).
-
-    Parameters
-    ----------
-    vertices, faces, defects, defect_vertices
-        As for :func:`stretching_energy`.
-    repeat : int
-        Runs per measurement; the minimum is reported.  Numba compilation is
-        excluded by one warm-up call.
-    gradient : bool
-        Time energy and gradient instead of the energy alone.
-
-    Returns
-    -------
-    dict
-        ``n_vertices``; ``fresh_s``: everything from raw arrays (symbolic
-        set-up, ordering, assembly, factorisation, solves); ``setup_s``: the
-        symbolic set-up alone; ``reuse_s``: one evaluation with a prebuilt
-        solver that factorises every call (assembly, factorisation and solves
-        included; the stale-factor path is timed by ``scripts/benchmark.py``);
-        ``energy``.
-    """
-    fn = stretching_energy_and_gradient if gradient else stretching_energy
-    out = fn(vertices, faces, defects, defect_vertices, cache=False)   # warm-up / compile
-    energy = out[0] if gradient else out
-
-    def best(call):
-        ts = []
-        for _ in range(max(1, int(repeat))):
-            t0 = time.perf_counter()
-            call()
-            ts.append(time.perf_counter() - t0)
-        return min(ts)
-
-    solver = StressSolver(vertices, faces, defects, defect_vertices, reuse=False)
-    return {
-        "n_vertices": int(np.asarray(vertices).shape[0]),
-        "gradient": bool(gradient),
-        "fresh_s": best(lambda: fn(vertices, faces, defects, defect_vertices, cache=False)),
-        "setup_s": best(lambda: StressSolver(vertices, faces, defects, defect_vertices)),
-        "reuse_s": best(lambda: fn(vertices, faces, defects, defect_vertices, solver=solver)),
-        "energy": float(energy),
-    }
