@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -78,20 +79,31 @@ def _check_new(path, overwrite):
     return p
 
 
-def atomic_write_text(path, text, overwrite=False):
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    p = _check_new(path, overwrite)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+@contextmanager
+def _replacing(p, suffix):
+    """A temporary file beside ``p`` to write; it replaces ``p`` if the block ends without error.
+
+    On any error (or interruption) the temporary file is removed and ``p`` is left as it was.
+    """
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_text(path, text, overwrite=False):
+    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+    p = _check_new(path, overwrite)
+    with _replacing(p, ".tmp") as tmp:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
     return p
 
 
@@ -141,16 +153,9 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
         if a.shape[0] != len(vertices):
             raise ValueError(f"point data {k!r} has {a.shape[0]} rows, mesh has {len(vertices)} vertices")
         pd[k] = a.astype(np.float64) if a.dtype.kind == "f" or a.dtype == bool else a
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=".vtu")
-    os.close(fd)
-    try:
+    with _replacing(p, ".vtu") as tmp:
         meshio.write(tmp, meshio.Mesh(np.asarray(vertices, float), [("triangle", np.asarray(faces))],
                                       point_data=pd), file_format="vtu")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return p
 
 

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from relax.tables.energy_tables import SHAPES, EnergyTable
+from relax.phase.units import _finite
 
 __all__ = [
     "PAIRS",
@@ -75,18 +76,6 @@ PAIRS: dict[str, tuple[str, str]] = {
 # validation helpers
 # ----------------------------------------------------------------------------
 
-def _finite_scalar(name: str, x: Any) -> float:
-    if isinstance(x, (bool, np.bool_)) or x is None or isinstance(x, (str, bytes)):
-        raise ValueError(f"{name} must be a real number, got {x!r}")
-    try:
-        xf = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {x!r}") from None
-    if not math.isfinite(xf):
-        raise ValueError(f"{name} must be finite, got {xf!r}")
-    return xf
-
-
 def check_material(upsilon: Any, pi: Any) -> tuple[float, float]:
     """Validate the material numbers Υ and Π.
 
@@ -106,8 +95,8 @@ def check_material(upsilon: Any, pi: Any) -> tuple[float, float]:
     ValueError
         Naming the offending number.
     """
-    u = _finite_scalar("upsilon (Υ)", upsilon)
-    p = _finite_scalar("pi (Π)", pi)
+    u = _finite("upsilon (Υ)", upsilon)
+    p = _finite("pi (Π)", pi)
     if u < 0:
         raise ValueError(f"upsilon (Υ) must be >= 0, got {u!r}")
     if p < 0:
@@ -116,7 +105,7 @@ def check_material(upsilon: Any, pi: Any) -> tuple[float, float]:
 
 
 def _check_gamma_scalar(gamma: Any) -> float:
-    return _finite_scalar("gamma (Γ)", gamma)
+    return _finite("gamma (Γ)", gamma)
 
 
 def _as_r(r: Any) -> np.ndarray:
@@ -643,10 +632,10 @@ def phase_diagram(table: EnergyTable, upsilon: float, pis: Sequence[float] = (0.
     pis = tuple(check_material(u, p)[1] for p in pis)
     if not pis:
         raise ValueError("pis: give at least one Π value")
-    r0, r1 = (_finite_scalar("r_range[0]", r_range[0]), _finite_scalar("r_range[1]", r_range[1]))
+    r0, r1 = (_finite("r_range[0]", r_range[0]), _finite("r_range[1]", r_range[1]))
     if not 0 < r0 < r1:
         raise ValueError(f"r_range must satisfy 0 < r_min < r_max, got {r_range!r}")
-    g0, g1 = (_finite_scalar("gamma_range[0]", gamma_range[0]), _finite_scalar("gamma_range[1]", gamma_range[1]))
+    g0, g1 = (_finite("gamma_range[0]", gamma_range[0]), _finite("gamma_range[1]", gamma_range[1]))
     if not g0 < g1:
         raise ValueError(f"gamma_range must satisfy Γ_min < Γ_max, got {gamma_range!r}")
     for nm, n in (("n_r", n_r), ("n_gamma", n_gamma)):

@@ -126,6 +126,19 @@ def spmv(indptr, indices, data, X, Y, cols):
 
 
 @njit(cache=True)
+def _z_sums(Z, X, R, c):
+    """``(z . z, x . x, r . z)`` of column ``c``."""
+    zz = 0.0
+    xx = 0.0
+    s = 0.0
+    for i in range(Z.shape[0]):
+        zz += Z[i, c] * Z[i, c]
+        xx += X[i, c] * X[i, c]
+        s += R[i, c] * Z[i, c]
+    return zz, xx, s
+
+
+@njit(cache=True)
 def pcg(indptr, indices, data, Lp, Li, Lx, Dinv, B, X, cols, tol, max_apply):
     """Conjugate gradients on ``M X[:, c] = B[:, c]`` for each ``c`` in ``cols`` (shared preconditioner).
 
@@ -157,13 +170,7 @@ def pcg(indptr, indices, data, Lp, Li, Lx, Dinv, B, X, cols, tol, max_apply):
     zprev = np.zeros(w)
     ratio = 0.0
     for c in cols:
-        zz = 0.0
-        xx = 0.0
-        s = 0.0
-        for i in range(N):
-            zz += Z[i, c] * Z[i, c]
-            xx += X[i, c] * X[i, c]
-            s += R[i, c] * Z[i, c]
+        zz, xx, s = _z_sums(Z, X, R, c)
         zprev[c] = np.sqrt(zz)
         rz[c] = s
         # a zero initial guess has nothing to compare with: iterate at least once
@@ -195,13 +202,7 @@ def pcg(indptr, indices, data, Lp, Li, Lx, Dinv, B, X, cols, tol, max_apply):
         for c in cols:
             if done[c]:
                 continue
-            zz = 0.0
-            xx = 0.0
-            s = 0.0
-            for i in range(N):
-                zz += Z[i, c] * Z[i, c]
-                xx += X[i, c] * X[i, c]
-                s += R[i, c] * Z[i, c]
+            zz, xx, s = _z_sums(Z, X, R, c)
             zn = np.sqrt(zz)
             rho = zn / zprev[c] if zprev[c] > 0.0 else 1.0
             ratio = max(ratio, rho)
