@@ -2,8 +2,8 @@
 
 Subpackages, in layers (each imports only the layers below it; ``tests/test_layers.py`` checks):
 
-0. relax.mesh (Mesh, geometry kernels, Defects, remesh, descriptors)
-1. relax.io (meshio, VTU/PVD/JSON, atomic writes), relax.stress (sigma, Phi*, adjoint), shapes (templates)
+0. relax.mesh (Mesh, Topology, geometry kernels, quality, Defects, remesh, descriptors)
+1. relax.io (meshio, VTU/PVD/JSON, atomic writes), relax.stress (sigma, Phi*, adjoint; generic sparse kernels), shapes (templates)
 2. relax.energy (one module per term, fused kernel, total)
 3. relax.optimize (L-BFGS, the relaxer), relax.tables (energy tables, Table 1)
 4. relax.phase (phase algebra, units, the Delta-gamma fit)
