@@ -15,11 +15,11 @@ import numpy as np
 
 from relax.mesh.defects import Defects
 
+from .names import DEFAULT_CORE
 from .polyhedra import icosahedron, prism_side_for_unit_volume
 
 __all__ = ["DEFAULT_CORE", "icosahedral_defects", "platelet_defects", "defects_for"]
 
-DEFAULT_CORE = 0.04
 """Gaussian core size of every charge, in units of R (the authors' value)."""
 
 

@@ -72,8 +72,10 @@ import numpy as np
 
 from relax.mesh.defects import Defects, snap_to_vertices
 from relax.mesh.base import Mesh
+from relax.mesh.quality import mesh_quality
 
 from .defects import DEFAULT_CORE, icosahedral_defects, platelet_defects
+from .names import TEMPLATE_NAMES
 from .polyhedra import UNIT_VOLUME, icosahedron as sharp_icosahedron, prism_side_for_unit_volume
 
 # The meshing module (numba kernels, scipy) is imported by the builders when they run, not here:
@@ -94,7 +96,6 @@ __all__ = [
     "make_template",
 ]
 
-TEMPLATE_NAMES = ("sphere", "icosahedron", "platelet")
 ICOSAHEDRON_ROUNDING = 0.3461
 PLATELET_ROUNDING = 0.11544
 PLATELET_ASPECT = 0.10659
@@ -200,9 +201,7 @@ def _finish(name, x, f, defects, meta):
     p = defects.positions / np.linalg.norm(defects.positions, axis=1)[:, None]
     w = mesh.vertices[idx]
     snap_dist = np.linalg.norm(w - np.einsum("ij,ij->i", w, p)[:, None] * p, axis=1)
-    from . import rounding as rnd
-
-    q = rnd.mesh_quality(mesh.vertices, mesh.faces)
+    q = mesh_quality(mesh.vertices, mesh.faces, topology=mesh.topology)
     meta = dict(meta)
     meta.update({
         "name": name,

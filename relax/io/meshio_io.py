@@ -17,6 +17,7 @@ import json
 import logging
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -80,20 +81,31 @@ def _check_new(path, overwrite):
     return p
 
 
-def atomic_write_text(path, text, overwrite=False):
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    p = _check_new(path, overwrite)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+@contextmanager
+def _replacing(p, suffix):
+    """A temporary file beside ``p`` to write; it replaces ``p`` if the block ends without error.
+
+    On any error (or interruption) the temporary file is removed and ``p`` is left as it was.
+    """
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_text(path, text, overwrite=False):
+    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+    p = _check_new(path, overwrite)
+    with _replacing(p, ".tmp") as tmp:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
     return p
 
 
@@ -194,15 +206,9 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
         "<PointData>", *arrays, "</PointData>",
         "</Piece>", "</UnstructuredGrid>", "</VTKFile>", "",
     ]
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=".vtu")
-    try:
-        with os.fdopen(fd, "w", encoding="ascii") as fh:
+    with _replacing(p, ".vtu") as tmp:
+        with open(tmp, "w", encoding="ascii") as fh:
             fh.write("\n".join(parts))
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return p
 
 

@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -186,10 +186,6 @@ class RelaxOptions:
         for k in ("certify", "escape", "upkeep", "check_family", "eig_decide"):
             if not isinstance(getattr(self, k), (bool, np.bool_)):
                 raise ValueError(f"relax option {k} must be true or false, got {getattr(self, k)!r}")
-
-    @classmethod
-    def names(cls):
-        return [f.name for f in fields(cls)]
 
 
 @dataclass

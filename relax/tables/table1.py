@@ -10,44 +10,25 @@ too.  Energy tables (:mod:`relax.tables`) read this format directly.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..mesh import geometry as geo
+from ..mesh.base import Mesh
 from ..mesh.defects import Defects, read_defects, snap_to_vertices
+from ..mesh.quality import mesh_quality
 from ..energy.spontaneous import spontaneous_curvature_energy
-from ..energy.total import CONVENTIONS, energy_terms, normalise_to_unit_radius
+from ..energy.terms import CONVENTIONS, TERMS
+from ..energy.total import energy_terms, normalise_to_unit_radius
 from ..io.meshio_io import read_mesh
-from .names import SHAPES
+from shapes.defects import DEFAULT_CORE, icosahedral_defects
+from shapes.names import TEMPLATE_NAMES
 
-__all__ = ["mesh_statistics", "table_row", "compute_table", "mesh_row", "DEFAULT_VERTICES"]
+__all__ = ["table_row", "compute_table", "read_droplet", "MeshDroplet", "mesh_row", "DEFAULT_VERTICES"]
 
 #: Finest default template resolution (Table 1 calibration), see shapes.templates.
 DEFAULT_VERTICES = 40962
-
-
-def mesh_statistics(vertices, faces):
-    """Triangle-quality numbers of a mesh.
-
-    Returns
-    -------
-    dict
-        ``vertices``, ``faces``, ``obtuse_fraction`` (faces with an angle above
-        90 degrees), ``min_angle_deg``, ``edge_min``, ``edge_mean``, ``edge_max``
-        (at the mesh's own scale).
-    """
-    cot = geo.cotangents(vertices, faces)
-    f = np.asarray(faces)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    lengths = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
-    return {
-        "vertices": int(len(vertices)),
-        "faces": int(len(f)),
-        "obtuse_fraction": float(np.mean((cot < 0).any(axis=1))),
-        "min_angle_deg": float(np.degrees(np.arctan2(1.0, cot.max()))),
-        "edge_min": float(lengths.min()),
-        "edge_mean": float(lengths.mean()),
-        "edge_max": float(lengths.max()),
-    }
 
 
 def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention="signed", phi=None,
@@ -73,7 +54,7 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
     terms = energy_terms(v1, faces, defects, defect_vertices, convention="signed", phi=phi, normalise=False)
     terms["R"] = R
     paper = spontaneous_curvature_energy(v1, faces, convention="paper")
-    row = {k: float(terms[k]) for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
+    row = {k: float(terms[k]) for k in TERMS}
     row["E_H_signed"] = row["E_H"]
     row["E_H_paper"] = float(paper)
     row["E_H_edges"] = 4.0 * geo.integrated_mean_curvature_edges(v1, faces)
@@ -82,13 +63,13 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
     row["Phi"] = float(terms["Phi"])
     row["vertices"] = int(len(vertices))
     row["R_input"] = float(terms["R"])
-    row["stats"] = mesh_statistics(v1, faces)
+    row["stats"] = mesh_quality(v1, faces)
     if keep_stress:
         row["stress"] = terms["stress"]
     return row
 
 
-def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi=None, keep=False):
+def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=DEFAULT_CORE, phi=None, keep=False):
     """Table 1 from the three templates at one resolution.
 
     Parameters
@@ -111,7 +92,7 @@ def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi
     from shapes.templates import make_template
 
     out = {}
-    for name in SHAPES:
+    for name in TEMPLATE_NAMES:
         t = make_template(name, n_vertices=vertices, core=core)
         row = table_row(*t.arrays(), convention=convention, phi=phi, keep_stress=keep)
         row["template"] = dict(t.meta)
@@ -123,8 +104,32 @@ def compute_table(vertices=DEFAULT_VERTICES, convention="signed", core=0.04, phi
     return out
 
 
-def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, phi=None):
-    """Table 1 numbers of one external mesh.
+@dataclass(frozen=True, eq=False)
+class MeshDroplet:
+    """A droplet read from files (:func:`read_droplet`).
+
+    Attributes
+    ----------
+    mesh : relax.mesh.Mesh
+        As read and validated (``mesh.flipped`` tells whether it was re-oriented).
+    vertices : (n, 3) float64
+        ``mesh.vertices`` centred at their centroid and scaled to R = 1.
+    defects : Defects
+    defect_vertices : (k,) int64
+        The vertex nearest in direction (from the centre) to each defect, on ``vertices``.
+    defects_source : str
+        The defect file, or ``"icosahedral layout (default)"``.
+    """
+
+    mesh: Mesh
+    vertices: np.ndarray
+    defects: Defects
+    defect_vertices: np.ndarray
+    defects_source: str
+
+
+def read_droplet(mesh_path, defects_path=None, *, core=None) -> MeshDroplet:
+    """Read a closed mesh and its defects, scale it to R = 1 and snap the defects to its vertices.
 
     Parameters
     ----------
@@ -136,21 +141,15 @@ def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, ph
     core : float, optional
         Override every defect's core size (units of R).
 
-    Returns
-    -------
-    row : dict
-        As :func:`table_row`, plus ``mesh``, ``defects``, ``flipped``.
-    mesh : relax.mesh.Mesh
-    defects : Defects
-    defect_vertices : (k,) int64
+    Raises
+    ------
+    relax.mesh.MeshError, relax.mesh.defects.DefectError, ValueError (a bad ``core``)
     """
     mesh = read_mesh(mesh_path)
     if defects_path is not None:
         defects = read_defects(defects_path)
         source = str(defects_path)
     else:
-        from shapes.defects import icosahedral_defects
-
         defects = icosahedral_defects()
         source = "icosahedral layout (default)"
     if core is not None:
@@ -159,7 +158,27 @@ def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, ph
         defects = defects.with_core(core)
     v1, _ = normalise_to_unit_radius(mesh.vertices, mesh.faces)
     dv = snap_to_vertices(defects.positions, v1, center=np.zeros(3))
-    row = table_row(np.array(mesh.vertices), np.array(mesh.faces), defects, dv, convention=convention, phi=phi,
-                    keep_stress=True)         # writable copies: the kernels' read-only variants stay uncompiled
-    row.update(mesh=str(mesh_path), defects=source, flipped=bool(mesh.flipped))
-    return row, mesh, defects, dv
+    return MeshDroplet(mesh, v1, defects, dv, source)
+
+
+def mesh_row(mesh_path, defects_path=None, *, convention="signed", core=None, phi=None):
+    """Table 1 numbers of one external mesh.
+
+    Parameters
+    ----------
+    mesh_path, defects_path, core
+        As :func:`read_droplet`.
+
+    Returns
+    -------
+    row : dict
+        As :func:`table_row`, plus ``mesh``, ``defects``, ``flipped``.
+    mesh : relax.mesh.Mesh
+    defects : Defects
+    defect_vertices : (k,) int64
+    """
+    d = read_droplet(mesh_path, defects_path, core=core)
+    row = table_row(np.array(d.mesh.vertices), np.array(d.mesh.faces), d.defects, d.defect_vertices,
+                    convention=convention, phi=phi, keep_stress=True)   # writable copies: one numba specialisation
+    row.update(mesh=str(mesh_path), defects=d.defects_source, flipped=bool(d.mesh.flipped))
+    return row, d.mesh, d.defects, d.defect_vertices

@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-__all__ = ["render_field", "to_polydata", "close_renderer"]
+__all__ = ["render_field", "render_sigma2", "to_polydata", "close_renderer"]
 
 
 def to_polydata(vertices, faces, point_data=None):
@@ -248,3 +248,37 @@ def render_field(path, vertices, faces, values, *, label="", title=None, cmap="v
         raise ValueError(f"log_scale needs 0 < clim[0] < clim[1], got {clim}")
     return _renderer().picture(path, vertices, faces, vals, label=label, title=title, cmap=cmap, clim=clim,
                                view=view, window_size=window_size, log_scale=log_scale)
+
+
+def render_sigma2(path, name, n_vertices, *, core=None, overwrite=False):
+    """Write a PNG of sigma^2 on a template at the optimal screening flux (the paper's Fig. 2a-c).
+
+    Parameters
+    ----------
+    path : path-like
+        Output PNG (refuses to overwrite unless ``overwrite``).
+    name : {"sphere", "icosahedron", "platelet"}
+    n_vertices : int
+        Template resolution.
+    core : float, optional
+        Defect core size in units of R (default :data:`shapes.names.DEFAULT_CORE`).
+
+    Returns
+    -------
+    relax.stress.StressResult
+        The stress that was drawn.
+    """
+    from shapes.names import DEFAULT_CORE
+    from shapes.templates import make_template
+
+    from ..stress import solve_stress
+
+    core = DEFAULT_CORE if core is None else core
+    t = make_template(name, n_vertices=n_vertices, core=core)
+    v, f, defects, dv = t.arrays()
+    res = solve_stress(v, f, defects, dv)
+    s2 = res.sigma**2
+    render_field(path, v, f, s2, label="sigma^2 (dimensionless, log scale)",
+                 title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}, core r0 = {core} R", cmap="inferno",
+                 clim=(s2.max() * 1e-4, s2.max()), log_scale=True, overwrite=overwrite)
+    return res

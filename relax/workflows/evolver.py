@@ -63,7 +63,8 @@ import time
 
 import numpy as np
 
-from ..mesh.base import signed_volume
+from ..mesh.geometry import as_arrays, enclosed_volume
+from ..mesh.topology import Topology
 
 __all__ = ["UNIT_VOLUME", "evolver_executable", "evolver_available", "evolver_energy_parameters",
            "write_fe", "command_script", "refined_vertex_count", "run_evolver", "evaluate_evolver_energy",
@@ -133,8 +134,7 @@ def evolver_energy_parameters(r, gamma):
 
 
 def _check_mesh(vertices, faces):
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    f = np.ascontiguousarray(faces, dtype=np.int64)
+    v, f = as_arrays(vertices, faces)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
         raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
@@ -150,22 +150,14 @@ def _check_mesh(vertices, faces):
 
 def _edges_and_loops(faces):
     """Unique undirected edges and each face's signed edge loop (1-based)."""
-    m = len(faces)
-    half = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)  # (3m, 2) tail, head
-    lo = half.min(axis=1)
-    hi = half.max(axis=1)
-    key = np.stack([lo, hi], axis=1)
-    edges, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    if np.any(counts != 2):
+    t = Topology(faces)
+    if np.any(t.counts != 2):
         raise ValueError("surface is not a closed 2-manifold: every edge must have exactly two faces")
-    sign = np.where(half[:, 0] == lo, 1, -1)
     # each directed half-edge must occur once (consistent orientation)
-    directed = np.unique(half, axis=0)
-    if len(directed) != len(half):
+    if np.any(t.forward != 1):
         raise ValueError("faces are not consistently oriented")
-    loops = (sign * (inv + 1)).reshape(m, 3)
-    return edges, loops
+    sign = np.where(faces < np.roll(faces, -1, axis=1), 1, -1)   # edge k of a face runs i -> j, i < j
+    return t.edges, sign * (t.face_edge + 1)
 
 
 def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
@@ -210,7 +202,7 @@ def write_fe(path, vertices, faces, r, gamma, volume=UNIT_VOLUME):
     if not (math.isfinite(volume) and volume > 0):
         raise ValueError(f"volume must be positive, got {volume}")
     edges, loops = _edges_and_loops(f)
-    vol0 = signed_volume(v, f)
+    vol0 = enclosed_volume(v, f)
     if not vol0 > 0:
         raise ValueError(f"enclosed volume {vol0} is not positive: faces must be oriented outward")
     out = [
