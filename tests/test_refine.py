@@ -6,6 +6,7 @@ import trimesh
 from relax.mesh import Mesh, signed_volume, unique_edges, validate_closed_surface
 from relax.mesh import refine as rf
 from relax.mesh import remesh as rm
+from relax.mesh.quality import mesh_quality
 from relax.mesh.descriptors import shape_descriptors
 from relax.mesh.geometry import surface_area, vertex_normals
 from shapes.templates import make_template
@@ -49,7 +50,7 @@ def mean_edge(v, f):
 
 
 def min_angle_deg(v, f):
-    return rm.mesh_quality(v, f)["min_angle_deg"]
+    return mesh_quality(v, f)["min_angle_deg"]
 
 
 # ----------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .geometry import as_arrays, enclosed_volume, equivalent_radius
+from .measures import as_arrays, enclosed_volume, equivalent_radius
 from .topology import Topology
 
 __all__ = [
@@ -50,7 +50,7 @@ def _as_arrays(vertices, faces):
 
 
 #: Volume enclosed by the triangles (positive for outward orientation), ``sum a . (b x c) / 6``:
-#: :func:`relax.mesh.geometry.enclosed_volume` under the name this module has always exported.
+#: :func:`relax.mesh.measures.enclosed_volume` under the name this module has always exported.
 signed_volume = enclosed_volume
 
 

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from .measures import as_arrays, enclosed_volume, equivalent_radius
 from .topology import Topology
 
 __all__ = [
@@ -222,16 +223,6 @@ def _wall_moments(v, f, z_wall):
 # ----------------------------------------------------------------------------
 # public wrappers
 # ----------------------------------------------------------------------------
-def as_arrays(vertices, faces):
-    """The arrays a kernel takes: contiguous ``vertices (n, 3) float64``, ``faces (m, 3) int64``.
-
-    Coercion only (no copy when the input already is such an array, no validation): the one
-    converter of every public wrapper of the kernels, here and in :mod:`relax.energy`.
-    """
-    return (np.ascontiguousarray(vertices, dtype=np.float64),
-            np.ascontiguousarray(faces, dtype=np.int64))
-
-
 def face_areas(vertices, faces):
     """Triangle areas.
 
@@ -358,20 +349,6 @@ def angle_deficit(vertices, faces):
 def surface_area(vertices, faces):
     """Total area."""
     return float(face_areas(vertices, faces).sum())
-
-
-def enclosed_volume(vertices, faces):
-    """Signed enclosed volume (positive for outward faces): ``sum a . (b x c) / 6`` over faces.
-
-    The one volume of the package (``relax.mesh.signed_volume`` is this function).
-    """
-    v, f = as_arrays(vertices, faces)
-    return float(_wall_moments(v, f, 0.0)[0])
-
-
-def equivalent_radius(volume):
-    """``R = (3 V / 4 pi)^(1/3)``, the radius of the sphere of the same volume (the unit of length)."""
-    return float(np.cbrt(3.0 * volume / (4.0 * np.pi)))
 
 
 def normalise_to_unit_radius(vertices, faces):

@@ -1,0 +1,45 @@
+"""Array coercion, enclosed volume and the equivalent radius: the measures every layer needs.
+
+Plain numpy, no compiled kernel and no scipy, so that :class:`relax.mesh.Mesh` and a cached
+template load without the numerical stack (``import shapes.templates`` stays light).
+:mod:`relax.mesh.geometry` re-exports all three; they are the package's one definition.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["as_arrays", "enclosed_volume", "equivalent_radius"]
+
+
+def as_arrays(vertices, faces):
+    """The arrays a kernel takes: contiguous ``vertices (n, 3) float64``, ``faces (m, 3) int64``.
+
+    Coercion only (no copy when the input already is such an array, no validation): the one
+    converter of every public wrapper of the kernels, here and in :mod:`relax.energy`.
+    """
+    return (np.ascontiguousarray(vertices, dtype=np.float64),
+            np.ascontiguousarray(faces, dtype=np.int64))
+
+
+def enclosed_volume(vertices, faces):
+    """Signed enclosed volume (positive for outward faces): ``sum a . (b x c) / 6`` over faces.
+
+    The one volume of the package (``relax.mesh.signed_volume`` is this function).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+
+    Returns
+    -------
+    float
+    """
+    v, f = as_arrays(vertices, faces)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+def equivalent_radius(volume):
+    """``R = (3 V / 4 pi)^(1/3)``, the radius of the sphere of the same volume (the unit of length)."""
+    return float(np.cbrt(3.0 * volume / (4.0 * np.pi)))
