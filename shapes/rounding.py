@@ -29,8 +29,10 @@ fastmath and take raw contiguous arrays only.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
+
+from relax.mesh.geometry import equivalent_radius
+from relax.mesh.topology import Topology
 
 from .polyhedra import UNIT_VOLUME, hexagonal_prism, icosahedron, steiner_quantities
 
@@ -45,7 +47,6 @@ __all__ = [
     "mesh_offset_surface",
     "delaunay_flip",
     "remesh_on_surface",
-    "mesh_quality",
 ]
 
 
@@ -257,7 +258,7 @@ def icosahedron_core(rho, volume=UNIT_VOLUME):
         rounding-off by ``rho`` gives the surface, and the Steiner closed forms
         under ``steiner`` (see :func:`steiner`).
     """
-    R = np.cbrt(3.0 * volume / (4.0 * np.pi))
+    R = equivalent_radius(volume)
     rho = _check_rho(rho, R, "the icosahedron")
     v0, f0, _ = icosahedron(volume)
     s0 = steiner_quantities(v0, f0)
@@ -374,24 +375,32 @@ def subdivision_level(n_vertices):
     return k if m == 1 else None
 
 
-def _subdivide(v, f):
-    """One 4-to-1 midpoint subdivision, new vertices pushed to the unit sphere."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    mid = v[uniq[:, 0]] + v[uniq[:, 1]]
-    mid /= np.linalg.norm(mid, axis=1)[:, None]
-    m = len(f)
-    a = inv[:m] + len(v)          # edge 01
-    b = inv[m:2 * m] + len(v)     # edge 12
-    c = inv[2 * m:] + len(v)      # edge 20
+def midpoint_subdivide(x, f):
+    """One 4-to-1 midpoint subdivision of a triangle mesh (straight midpoints).
+
+    The new vertex of edge ``e`` of :class:`relax.mesh.topology.Topology` is vertex
+    ``len(x) + e``; each face ``(i, j, k)`` becomes ``(i, a, c)``, ``(j, b, a)``, ``(k, c, b)``
+    and ``(a, b, c)`` with ``a, b, c`` the midpoints of its edges ``ij``, ``jk``, ``ki``.
+    """
+    t = Topology(f, len(x))
+    e = t.edges
+    mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
+    a, b, c = (t.face_edge + len(x)).T
     nf = np.concatenate([
         np.stack([f[:, 0], a, c], 1),
         np.stack([f[:, 1], b, a], 1),
         np.stack([f[:, 2], c, b], 1),
         np.stack([a, b, c], 1),
     ])
-    return np.vstack([v, mid]), nf
+    return np.vstack([x, mid]), np.ascontiguousarray(nf, dtype=np.int64)
+
+
+def _subdivide(v, f):
+    """One 4-to-1 midpoint subdivision, new vertices pushed to the unit sphere."""
+    n = len(v)
+    v, f = midpoint_subdivide(v, f)
+    v[n:] /= np.linalg.norm(v[n:], axis=1)[:, None]
+    return v, f
 
 
 def _fibonacci(n):
@@ -533,22 +542,6 @@ def _delaunay_flips(x, F, T, valence, max_sweeps):
     return total
 
 
-def _face_adjacency(faces):
-    f = np.asarray(faces, dtype=np.int64)
-    m = len(f)
-    n = int(f.max()) + 1
-    i = f.ravel()
-    j = np.roll(f, -1, axis=1).ravel()
-    key = i * n + j
-    twin = j * n + i
-    order = np.argsort(key)
-    pos = np.searchsorted(key[order], twin)
-    if np.any(pos >= len(key)) or np.any(key[order][np.minimum(pos, len(key) - 1)] != twin):
-        raise ValueError("faces do not form a closed, consistently oriented surface")
-    T = (order[pos] // 3).reshape(m, 3)
-    return np.ascontiguousarray(T)
-
-
 def delaunay_flip(vertices, faces, max_sweeps=50):
     """Intrinsic Delaunay edge flips of a closed oriented triangle mesh.
 
@@ -566,7 +559,7 @@ def delaunay_flip(vertices, faces, max_sweeps=50):
     """
     x = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.array(faces, dtype=np.int64, order="C")
-    T = _face_adjacency(F)
+    T = np.array(Topology(F, len(x)).face_adjacency)
     val = np.bincount(F.ravel(), minlength=len(x)).astype(np.int64)
     nf = _delaunay_flips(x, F, T, val, int(max_sweeps))
     return F, int(nf)
@@ -630,15 +623,13 @@ def _sharp_edges(core_vertices, core_faces, tol=1e-9):
     cf = np.asarray(core_faces, dtype=np.int64)
     cr = np.cross(cv[cf[:, 1]] - cv[cf[:, 0]], cv[cf[:, 2]] - cv[cf[:, 0]])
     nr = cr / np.linalg.norm(cr, axis=1)[:, None]
-    owner = {}
-    for t, fc in enumerate(cf):
-        for k in range(3):
-            owner.setdefault(tuple(sorted((int(fc[k]), int(fc[(k + 1) % 3])))), []).append(t)
-    segs = []
-    for (i, j), ts in owner.items():
-        if len(ts) == 1 or np.dot(nr[ts[0]], nr[ts[1]]) < 1.0 - tol:
-            segs.append((cv[i], cv[j]))
-    return np.ascontiguousarray(np.array(segs, dtype=np.float64))
+    t = Topology(cf, len(cv))
+    # the faces of each edge (a flat core is an open fan: its rim edges have one face)
+    by_edge = np.argsort(t.face_edge.ravel(), kind="stable") // 3
+    first = np.concatenate([[0], np.cumsum(t.counts)[:-1]])
+    keep = [e for e in range(len(t.edges)) if t.counts[e] == 1
+            or np.dot(nr[by_edge[first[e]]], nr[by_edge[first[e] + 1]]) < 1.0 - tol]
+    return np.ascontiguousarray(cv[t.edges[keep]], dtype=np.float64)
 
 
 @njit(cache=True)
@@ -660,25 +651,6 @@ def _distance_to_segments(p, segs):
                 best = d2
         out[i] = np.sqrt(best)
     return out
-
-
-def _midpoint_subdivide(x, f):
-    """One 4-to-1 midpoint subdivision of a triangle mesh (straight midpoints)."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    mid = 0.5 * (x[uniq[:, 0]] + x[uniq[:, 1]])
-    m = len(f)
-    a = inv[:m] + len(x)
-    b = inv[m:2 * m] + len(x)
-    c = inv[2 * m:] + len(x)
-    nf = np.concatenate([
-        np.stack([f[:, 0], a, c], 1),
-        np.stack([f[:, 1], b, a], 1),
-        np.stack([f[:, 2], c, b], 1),
-        np.stack([a, b, c], 1),
-    ])
-    return np.vstack([x, mid]), np.ascontiguousarray(nf, dtype=np.int64)
 
 
 def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0, 1.0, 1.0),
@@ -757,51 +729,6 @@ def mesh_offset_surface(core_vertices, core_faces, rho, n_vertices, premap=(1.0,
     y = u * np.asarray(premap, dtype=np.float64)[None, :]
     x, f = remesh_on_surface(y, f, project, size=size, iterations=iterations, exponent=exponent)
     while len(x) < int(n_vertices):
-        x, f = _midpoint_subdivide(x, f)
+        x, f = midpoint_subdivide(x, f)
         x, f = remesh_on_surface(x, f, project, size=size, iterations=refine_iterations, exponent=exponent)
     return x, f, level
-
-
-def mesh_quality(vertices, faces):
-    """Triangle-quality statistics.
-
-    Returns
-    -------
-    dict
-        ``obtuse_fraction`` (faces with an angle above 90 deg), ``min_angle_deg``,
-        ``max_angle_deg``, ``edge_min``, ``edge_max``, ``edge_mean``,
-        ``edge_cv`` (std / mean), ``grading`` (largest ratio of the mean
-        incident edge lengths at the two ends of an edge: 1 for a uniform
-        mesh, near 1 for smoothly graded ones) and ``aspect_max`` (largest
-        longest/shortest edge ratio within a triangle).
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    la = np.linalg.norm(b - c, axis=1)
-    lb = np.linalg.norm(c - a, axis=1)
-    lc = np.linalg.norm(a - b, axis=1)
-    L = np.stack([la, lb, lc], 1)
-    L2 = L ** 2
-    cosA = (L2[:, 1] + L2[:, 2] - L2[:, 0]) / (2 * L[:, 1] * L[:, 2])
-    cosB = (L2[:, 2] + L2[:, 0] - L2[:, 1]) / (2 * L[:, 2] * L[:, 0])
-    cosC = (L2[:, 0] + L2[:, 1] - L2[:, 2]) / (2 * L[:, 0] * L[:, 1])
-    ang = np.degrees(np.arccos(np.clip(np.stack([cosA, cosB, cosC], 1), -1, 1)))
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    le = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    n = len(v)
-    s = np.bincount(e[:, 0], le, n) + np.bincount(e[:, 1], le, n)
-    k = np.bincount(e[:, 0], minlength=n) + np.bincount(e[:, 1], minlength=n)
-    h = s / k
-    g = np.maximum(h[e[:, 0]], h[e[:, 1]]) / np.minimum(h[e[:, 0]], h[e[:, 1]])
-    return {
-        "obtuse_fraction": float((ang.max(axis=1) > 90.0).mean()),
-        "min_angle_deg": float(ang.min()),
-        "max_angle_deg": float(ang.max()),
-        "edge_min": float(le.min()),
-        "edge_max": float(le.max()),
-        "edge_mean": float(le.mean()),
-        "edge_cv": float(le.std() / le.mean()),
-        "grading": float(g.max()),
-        "aspect_max": float((L.max(axis=1) / L.min(axis=1)).max()),
-    }

@@ -9,6 +9,7 @@ Layers (a package may import lower layers only; two packages on the same layer a
     4  relax.phase
     5  relax.viz
     6  relax.workflows
+    7  relax.cli
 
 ``relax/__init__.py`` imports nothing from the package.  Every import counts: module level and inside
 functions, absolute and relative.  Inside one package modules may import each other, but the module
@@ -30,6 +31,7 @@ LAYERS = {
     "relax.phase": 4,
     "relax.viz": 5,
     "relax.workflows": 6,
+    "relax.cli": 7,
 }
 
 
@@ -220,3 +222,14 @@ def test_checker_reports_a_cycle():
              "relax.tables.c": {"relax.tables.a": 1}, "relax.tables.d": {"relax.tables.a": 1}}
     assert layer_violations(graph) == []
     assert find_cycles(graph) == [["relax.tables.a", "relax.tables.b", "relax.tables.c", "relax.tables.a"]]
+
+
+def test_phase_and_tables_load_no_kernels():
+    """The phase scripts need names and tables only: importing them loads no numba (a fast start)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, relax.phase, relax.phase.units, relax.tables; "
+            "print(sorted(m for m in ('numba', 'relax.mesh.geometry', 'relax.energy.total') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

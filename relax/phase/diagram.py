@@ -36,6 +36,7 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from relax.tables.energy_tables import SHAPES, EnergyTable
+from relax.phase.units import _finite
 
 __all__ = [
     "PAIRS",
@@ -75,18 +76,6 @@ PAIRS: dict[str, tuple[str, str]] = {
 # validation helpers
 # ----------------------------------------------------------------------------
 
-def _finite_scalar(name: str, x: Any) -> float:
-    if isinstance(x, (bool, np.bool_)) or x is None or isinstance(x, (str, bytes)):
-        raise ValueError(f"{name} must be a real number, got {x!r}")
-    try:
-        xf = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {x!r}") from None
-    if not math.isfinite(xf):
-        raise ValueError(f"{name} must be finite, got {xf!r}")
-    return xf
-
-
 def check_material(upsilon: Any, pi: Any) -> tuple[float, float]:
     """Validate the material numbers Υ and Π.
 
@@ -106,8 +95,8 @@ def check_material(upsilon: Any, pi: Any) -> tuple[float, float]:
     ValueError
         Naming the offending number.
     """
-    u = _finite_scalar("upsilon (Υ)", upsilon)
-    p = _finite_scalar("pi (Π)", pi)
+    u = _finite("upsilon (Υ)", upsilon)
+    p = _finite("pi (Π)", pi)
     if u < 0:
         raise ValueError(f"upsilon (Υ) must be >= 0, got {u!r}")
     if p < 0:
@@ -116,7 +105,7 @@ def check_material(upsilon: Any, pi: Any) -> tuple[float, float]:
 
 
 def _check_gamma_scalar(gamma: Any) -> float:
-    return _finite_scalar("gamma (Γ)", gamma)
+    return _finite("gamma (Γ)", gamma)
 
 
 def _as_r(r: Any) -> np.ndarray:
@@ -293,6 +282,16 @@ def boundary_is_stable(table: EnergyTable, a: str, b: str, r: Any, upsilon: floa
     return ec >= ea - rtol * scale
 
 
+def _horner(c: list, x: float) -> float:
+    """``numpy.polynomial.polynomial.polyval(x, c)`` for a float ``x``, the same operations in the same
+    order (so the same bits), without numpy's per-call overhead (the root polishing calls it ~10^5 times
+    for one critical-sizes figure)."""
+    v = c[-1] + x * 0.0
+    for a in c[-2::-1]:
+        v = a + v * x
+    return v
+
+
 def _positive_real_roots(coeffs: np.ndarray, what: str) -> np.ndarray:
     """Positive real roots of a real polynomial (ascending coefficients), polished."""
     c = np.asarray(coeffs, dtype=np.float64)
@@ -309,10 +308,11 @@ def _positive_real_roots(coeffs: np.ndarray, what: str) -> np.ndarray:
     t = P.polyroots(scaled / np.max(np.abs(scaled)))
     cand = np.real(t[(np.abs(np.imag(t)) <= 1e-7 * np.maximum(np.abs(t), 1e-300)) & (np.real(t) > 0)]) * s
     dc = P.polyder(c)
+    cl, dcl = c.tolist(), dc.tolist()
     out = []
-    for x in cand:
+    for x in cand.tolist():
         for _ in range(50):
-            fx, dfx = P.polyval(x, c), P.polyval(x, dc)
+            fx, dfx = _horner(cl, x), _horner(dcl, x)
             if dfx == 0:
                 break
             step = fx / dfx
@@ -323,7 +323,7 @@ def _positive_real_roots(coeffs: np.ndarray, what: str) -> np.ndarray:
             if abs(step) <= 4e-16 * abs(x):
                 break
         mag = np.sum(np.abs(c) * x ** np.arange(deg + 1))
-        if abs(P.polyval(x, c)) <= 1e-8 * mag:
+        if abs(_horner(cl, x)) <= 1e-8 * mag:
             out.append(x)
     out.sort()
     uniq: list[float] = []
@@ -643,10 +643,10 @@ def phase_diagram(table: EnergyTable, upsilon: float, pis: Sequence[float] = (0.
     pis = tuple(check_material(u, p)[1] for p in pis)
     if not pis:
         raise ValueError("pis: give at least one Π value")
-    r0, r1 = (_finite_scalar("r_range[0]", r_range[0]), _finite_scalar("r_range[1]", r_range[1]))
+    r0, r1 = (_finite("r_range[0]", r_range[0]), _finite("r_range[1]", r_range[1]))
     if not 0 < r0 < r1:
         raise ValueError(f"r_range must satisfy 0 < r_min < r_max, got {r_range!r}")
-    g0, g1 = (_finite_scalar("gamma_range[0]", gamma_range[0]), _finite_scalar("gamma_range[1]", gamma_range[1]))
+    g0, g1 = (_finite("gamma_range[0]", gamma_range[0]), _finite("gamma_range[1]", gamma_range[1]))
     if not g0 < g1:
         raise ValueError(f"gamma_range must satisfy Γ_min < Γ_max, got {gamma_range!r}")
     for nm, n in (("n_r", n_r), ("n_gamma", n_gamma)):

@@ -35,6 +35,9 @@ __all__ = [
 #: Single-column width of a two-column journal page, inches.
 COLUMN_WIDTH_IN = 3.4
 _FORMATS = {".png", ".pdf", ".svg"}
+#: Computer Modern math (it has the calligraphic E of the energy terms; DejaVu Sans, the default,
+#: does not, and matplotlib then logs "Substituting symbol E from STIXNonUnicode" at INFO level)
+MATHTEXT = {"mathtext.fontset": "cm"}
 _STYLE = {
     "font.size": 8,
     "axes.labelsize": 8,
@@ -45,7 +48,7 @@ _STYLE = {
     "lines.linewidth": 1.2,
     "axes.linewidth": 0.6,
     "legend.frameon": False,
-    "mathtext.fontset": "cm",
+    **MATHTEXT,
 }
 #: The figures' rcParams (8 pt text, Computer Modern mathtext: no font substitution), for
 #: ``matplotlib.rc_context(STYLE)`` around figures built elsewhere (relax.workflows.report).

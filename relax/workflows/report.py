@@ -41,7 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep import TEMPLATES, read_results
+from shapes.names import TEMPLATE_NAMES
+
+from .sweep import read_results
 
 __all__ = ["summarise", "write_report", "answer_paragraph", "resolution_limit", "consistency", "save_fixed_tables",
            "load_fixed_tables", "plot_relaxed_phase", "plot_relaxed_gain", "FIGURES"]
@@ -247,7 +249,7 @@ def summarise(out, tables=None, table_label=None):
         paper_w = SHAPES[int(phase.lowest_shape(paper, r, g, cfg["upsilon"], cfg["pi"]))]
         certified = [o for o in outcomes.values() if o["status"] == "minimum" and math.isfinite(o["E"])]
         minima = {}
-        for o in sorted(certified, key=lambda o: (o["E"], TEMPLATES.index(o["template"]))):
+        for o in sorted(certified, key=lambda o: (o["E"], TEMPLATE_NAMES.index(o["template"]))):
             minima.setdefault(o["shape"], o)
         lowest = min(minima.values(), key=lambda o: o["E"]) if minima else None
         decided = True
@@ -742,9 +744,9 @@ def write_report(out, tables=None, table_label=None, wall_seconds=None, title=No
             from ..tables.table1 import compute_table
 
             t = compute_table(vertices=cfg["vertices"], convention="signed", core=cfg["core"])
-            data = {k: dict(t[k], E_H=t[k]["E_H_signed"]) for k in TEMPLATES}
+            data = {k: dict(t[k], E_H=t[k]["E_H_signed"]) for k in TEMPLATE_NAMES}
             coarse = {"signed": table_from_mapping(data, name=f"ours-{cfg['vertices']}", convention="signed"),
-                      "paper": table_from_mapping({k: dict(t[k], E_H=t[k]["E_H_paper"]) for k in TEMPLATES},
+                      "paper": table_from_mapping({k: dict(t[k], E_H=t[k]["E_H_paper"]) for k in TEMPLATE_NAMES},
                                                   name=f"ours-paper-{cfg['vertices']}", convention="paper")}
             s_fig = dict(s, tables=coarse, conventions_coincide=_conventions_coincide(coarse, cfg))
             ours_label = f"our templates at {cfg['vertices']} v (sweep resolution)"

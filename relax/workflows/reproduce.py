@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shapes.names import TEMPLATE_NAMES
+
 __all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings"]
 
 log = logging.getLogger(__name__)
@@ -84,7 +86,7 @@ def settings(quick, workers=None):
 
 def _table_stage(out, s, log_):
     from ..tables.table1 import compute_table, mesh_row
-    from ..tables.energy_tables import SHAPES, paper_table, table_from_mapping
+    from ..tables.energy_tables import paper_table, table_from_mapping
 
     path = out / "table1.json"
     if path.exists():
@@ -92,7 +94,7 @@ def _table_stage(out, s, log_):
     else:
         doc = {"vertices": s.table_vertices, "ours": {}, "authors": {}}
         t = compute_table(vertices=s.table_vertices, convention="signed")
-        doc["ours"] = {n: {k: v for k, v in t[n].items() if k != "template"} for n in SHAPES}
+        doc["ours"] = {n: {k: v for k, v in t[n].items() if k != "template"} for n in TEMPLATE_NAMES}
         if (REF / "ico5.msh").exists():
             for shape, fname in (("icosahedron", "ico5.msh"), ("sphere", "ico12.msh")):
                 row, *_ = mesh_row(REF / fname, REF / "def_faces.tmp", convention="paper")
@@ -103,7 +105,7 @@ def _table_stage(out, s, log_):
     paper = paper_table()
     lines = [f"| term | shape | paper | ours ({doc['vertices']} vertices) | diff | authors' mesh |",
              "| --- | --- | --- | --- | --- | --- |"]
-    for shape in SHAPES:
+    for shape in TEMPLATE_NAMES:
         for term, key in (("E_W", "E_W"), ("E_H (signed)", "E_H_signed"), ("E_H (paper, Σ|H|A)", "E_H_paper"),
                           ("E_C", "E_C"), ("E_S", "E_S"), ("E_G", "E_G")):
             ref = paper.get(shape, term.split()[0])
@@ -115,7 +117,7 @@ def _table_stage(out, s, log_):
     (out / "table1.md").write_text("\n".join(lines) + "\n")
     tables = {}
     for conv in ("signed", "paper"):
-        data = {n: dict(doc["ours"][n], E_H=doc["ours"][n]["E_H_" + conv]) for n in SHAPES}
+        data = {n: dict(doc["ours"][n], E_H=doc["ours"][n]["E_H_" + conv]) for n in TEMPLATE_NAMES}
         tables[conv] = table_from_mapping(data, name=f"ours-{conv}-{doc['vertices']}", convention=conv)
     return doc, tables
 
@@ -156,21 +158,14 @@ def _figure_stage(out, tables):
 
 
 def _render_stage(out, vertices):
-    from ..viz.render import render_field
-    from ..stress.poisson import solve_stress
-    from shapes.templates import make_template
+    from ..viz.render import render_sigma2
 
-    for name in ("sphere", "icosahedron", "platelet"):
+    for name in TEMPLATE_NAMES:
         p = out / f"sigma2_{name}.png"
         if p.exists():
             continue
-        t = make_template(name, n_vertices=vertices)
-        res = solve_stress(t.mesh.vertices, t.mesh.faces, t.defects, t.defect_vertices)
-        s2 = res.sigma**2
         try:
-            render_field(p, t.mesh.vertices, t.mesh.faces, s2, label="sigma^2 (log scale)",
-                         title=f"{name}: sigma^2 at Phi* = {res.phi:.3f}", cmap="inferno",
-                         clim=(s2.max() * 1e-4, s2.max()), log_scale=True)
+            render_sigma2(p, name, vertices)
         except Exception as exc:  # a picture must not lose the job
             log.warning("could not render %s: %s", p, exc)
 
@@ -215,7 +210,7 @@ def _render_minima(out, folder, point, summary=None):
     from ..viz.render import render_field
 
     done = []
-    for name in ("sphere", "icosahedron", "platelet"):
+    for name in TEMPLATE_NAMES:
         src = out / folder / "meshes" / f"{name}_{point:04d}.vtu"
         png = out / f"relaxed_{name}.png"
         if not src.exists():

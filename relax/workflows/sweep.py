@@ -59,16 +59,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..energy.terms import TERMS
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, write_vtu
+from shapes.defects import DEFAULT_CORE
+from shapes.names import TEMPLATE_NAMES
 
 __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", "run_sweep", "read_results",
            "COLUMNS", "TEMPLATES", "csv_line"]
 
 log = logging.getLogger(__name__)
 
-TEMPLATES = ("sphere", "icosahedron", "platelet")
-TERMS = ("E_W", "E_H", "E_C", "E_S", "E_G")
+TEMPLATES = TEMPLATE_NAMES
 DESCRIPTORS = ("area_ratio", "asphericity", "height_width", "max_abs_H", "flat_fraction")
 COLUMNS = (["point", "r", "gamma", "template", "status", "lambda_min", "E_relaxed", "E_relaxed_fine",
             "E_extrapolated", "E_error", "vertices", "vertices_fine", "H_edge", "class", "flags", "order",
@@ -135,8 +137,8 @@ class SweepConfig:
     vertices: int = 642       # coarse level (template resolution)
     max_vertices: int = 10242  # vertex budget of the fine level (the coarse level gets a quarter)
     target: float = 0.5       # largest per-edge |H| x edge of a resolved minimum
-    core: float = 0.04
-    templates: tuple = TEMPLATES
+    core: float = DEFAULT_CORE
+    templates: tuple = TEMPLATE_NAMES
     max_iter: int = 500       # relaxer cap per relaxation (L-BFGS iterations + Newton steps)
     workers: int = 0          # 0: all cores; 1: serial
     scheduler: str | None = None
@@ -150,9 +152,9 @@ class SweepConfig:
             t.strip() for t in self.templates.split(",") if t.strip())
         if not tpl:
             raise SweepError("no templates given")
-        unknown = [t for t in tpl if t not in TEMPLATES]
+        unknown = [t for t in tpl if t not in TEMPLATE_NAMES]
         if unknown:
-            raise SweepError(f"unknown template {unknown[0]!r}; choose from {TEMPLATES}")
+            raise SweepError(f"unknown template {unknown[0]!r}; choose from {TEMPLATE_NAMES}")
         object.__setattr__(self, "templates", tpl)
         for k in ("upsilon", "pi", "core", "target"):
             v = getattr(self, k)
