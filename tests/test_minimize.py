@@ -188,3 +188,22 @@ def test_paper_working_point_runs_to_a_documented_status(templates, name):
     assert res.final["family"] in ("sphere-like", "icosahedral", "platelet", "other")
     assert res.fun < res.initial["E"]
     assert res.volume_error < 1e-10
+
+
+def test_right_angle_deviation_finds_the_mixed_area_kink():
+    """The stall check's kink detector: a 3-4-5 triangle has a right angle; an equilateral one is 30 deg off."""
+    from relax.optimize.minimize import _right_angle_deviation_deg
+
+    f = np.array([[0, 1, 2]], dtype=np.int64)
+    right = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    assert _right_angle_deviation_deg(right, f) == pytest.approx(0.0, abs=1e-12)
+    tilted = right.copy()
+    tilted[2, 0] = 3.0 * np.tan(np.radians(2.0))      # the corner at the origin closes to 88 deg
+    assert _right_angle_deviation_deg(tilted, f) == pytest.approx(2.0, rel=1e-9)
+    equi = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, np.sqrt(3) / 2, 0.0]])
+    assert _right_angle_deviation_deg(equi, f) == pytest.approx(30.0, rel=1e-12)
+
+
+def test_stall_upkeeps_option_is_validated():
+    with pytest.raises(ValueError, match="stall_upkeeps"):
+        RelaxOptions(stall_upkeeps=-1)

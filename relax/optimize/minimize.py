@@ -133,6 +133,10 @@ class RelaxOptions:
         Degrees; a mesh still below this after upkeep is a mesh failure.
     max_upkeeps : int
         More upkeeps than this in one run is a mesh failure (the mesh cannot keep up).
+    stall_upkeeps : int
+        Upkeeps allowed when Newton stalls with a triangle at a right angle (the mixed Voronoi
+        area, hence E, has a kink there, and a minimum of normal motion can sit on it); each moves
+        the vertices tangentially off the kink and the run continues.  0: such a run is ``stalled``.
     runaway_area : float
         Area ratio A / 4πR² beyond which the run is ``unbounded``.
     check_family : bool
@@ -164,6 +168,7 @@ class RelaxOptions:
     upkeep_min_angle: float = 10.0
     failure_min_angle: float = 1.0
     max_upkeeps: int = 20
+    stall_upkeeps: int = 2
     runaway_area: float = 3.5
     check_family: bool = True
     check_every: int = 20
@@ -175,6 +180,9 @@ class RelaxOptions:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"relax option {k} must be a positive integer, got {v!r}")
+        if isinstance(self.stall_upkeeps, bool) or not isinstance(self.stall_upkeeps, (int, np.integer)) \
+                or self.stall_upkeeps < 0:
+            raise ValueError(f"relax option stall_upkeeps must be a non-negative integer, got {self.stall_upkeeps!r}")
         if isinstance(self.max_escapes, bool) or not isinstance(self.max_escapes, (int, np.integer)) \
                 or self.max_escapes < 0:
             raise ValueError(f"relax option max_escapes must be an integer >= 0, got {self.max_escapes!r}")
@@ -252,6 +260,16 @@ class RelaxResult:
     upkeep: dict = field(default_factory=dict)
     work: dict = field(default_factory=dict)
     history: list = field(default_factory=list)
+
+
+#: a stall with a triangle this close to a right angle (degrees) is at a kink of the mixed areas
+KINK_ANGLE_DEG = 1e-3
+
+
+def _right_angle_deviation_deg(P, faces):
+    """Smallest ``|angle - 90|`` over the corners, degrees."""
+    cot = geo.cotangents(P, faces)
+    return float(np.degrees(np.min(np.abs(np.arctan(cot)))))
 
 
 def _min_angle_deg(P, faces):
@@ -413,7 +431,25 @@ class _Relaxation:
             return False
         return self.mesh_upkeep(P, amin, folds)
 
-    def mesh_upkeep(self, P, amin, folds):
+    def kink_upkeep(self):
+        """On a Newton stall: an upkeep if a triangle sits at a right angle (a kink of E). True if it ran."""
+        o = self.opt
+        if not o.upkeep or sum(r.get("reason") == "kink" for r in self.upkeeps) >= o.stall_upkeeps \
+                or len(self.upkeeps) >= o.max_upkeeps:
+            return False
+        P = self.physical()
+        if P is None:
+            return False
+        dev = _right_angle_deviation_deg(P, self.faces)
+        if dev > KINK_ANGLE_DEG:
+            return False
+        log.info("Newton stalled with a right-angled triangle (%.2e deg off 90): upkeep off the kink", dev)
+        ok = self.mesh_upkeep(P, _min_angle_deg(P, self.faces), _inverted_faces(P, self.faces), reason="kink")
+        if ok:
+            self.counts["newton_failures"] = 0
+        return ok
+
+    def mesh_upkeep(self, P, amin, folds, reason="angles"):
         from ..mesh.remesh import upkeep as mesh_upkeep
 
         o = self.opt
@@ -440,7 +476,7 @@ class _Relaxation:
         rec = {"iteration": self.nit, "energy_before": e_before, "energy_after": float(self.lstate.f),
                "energy_change": float(self.lstate.f) - e_before, "min_angle_before": amin, "folds_before": folds,
                "min_angle_after": amin2, "flips": int(res.n_flipped), "splits": int(res.n_split),
-               "collapses": int(res.n_collapsed), "vertices": int(len(base))}
+               "collapses": int(res.n_collapsed), "vertices": int(len(base)), "reason": reason}
         self.upkeeps.append(rec)
         log.info("mesh upkeep at iteration %d: min angle %.1f -> %.1f deg, E %.10g -> %.10g", self.nit, amin, amin2,
                  e_before, self.lstate.f)
@@ -521,7 +557,7 @@ class _Relaxation:
         self.counts["newton_rejected"] += 1
         self.counts["newton_failures"] += 1
         self.radius *= 0.25
-        if self.counts["newton_failures"] > 8:
+        if self.counts["newton_failures"] > 8 and not self.kink_upkeep():
             self.status = "stalled"
             self.message = (f"the energy stopped falling: Newton steps lower neither E nor the force density "
                             f"{fd:.3g} > gtol {o.gtol:.3g} (trust radius {self.radius:.2e})")
