@@ -452,7 +452,11 @@ def _process_case(n, repeat):
                                   f"{refinements} refinement(s) to {n} vertices, 5 g + hessian_seek to "
                                   f"convergence (tol 1e-8) on every level"))
         row["check"].update(E_evolver=evo[0]["energy"], evolver_converged=evo[0]["converged"])
-        notes.insert(0, f"time ratio ours / Evolver = {ratio:.2f}" + (f" (target <= {target})" if target else ""))
+        compute = row["minus_relaxation"]["relaxation_s"] / t_evo["median_s"]
+        row.update(compute_ratio_vs_evolver=compute, target_compute_ratio=0.25 if n == 10242 else None)
+        notes.insert(0, f"time ratio ours / Evolver = {ratio:.2f}" + (f" (target <= {target})" if target else "")
+                     + f"; the relaxation alone (certified minimum) / Evolver = {compute:.2f}"
+                     + (" (target <= 0.25)" if n == 10242 else ""))
     else:
         row["baseline_what"] = "Surface Evolver not installed (apt-get install evolver-nox)"
     row["notes"] = notes
