@@ -1,0 +1,62 @@
+"""Resolved minima: Richardson extrapolation against the known answer (3 pi), the measured order, options."""
+import numpy as np
+import pytest
+
+from relax.energy.total import Parameters
+from relax.workflows.resolved import ORDERS, ResolveOptions, extrapolate, resolved_minimum
+
+THREE_PI = 3.0 * np.pi
+SPHERE_POINT = Parameters(0.5, 3.0, 0.0, 0.0)     # the sphere is the minimum, E = 3 pi (SPEC section 6)
+
+
+def test_extrapolate_is_richardson():
+    """E(h) = E0 + c h^2 exactly: two levels give E0 back, and the error bar is the fine level's error."""
+    E0, c = 2.5, 0.7
+    Ec, Ef = E0 + c * 0.2 ** 2, E0 + c * 0.1 ** 2
+    ext, err = extrapolate(Ec, Ef, 0.2, 0.1, 2.0)
+    assert ext == pytest.approx(E0, rel=1e-14)
+    assert err == pytest.approx(c * 0.1 ** 2, rel=1e-12)
+    ext1, _ = extrapolate(Ec, Ef, 0.2, 0.1, 1.0)      # the wrong order gives a different limit
+    assert abs(ext1 - E0) > 1e-3
+
+
+@pytest.fixture(scope="module", params=["sphere", "icosahedron"])
+def sphere_row(request):
+    row = resolved_minimum(request.param, SPHERE_POINT, ResolveOptions(vertices=642, max_vertices=2562))
+    return request.param, row
+
+
+def test_relaxed_sphere_extrapolates_to_three_pi(sphere_row):
+    """Issue 9: from 642 and 2,562 vertices the extrapolated energy is 3 pi within 0.05 %, and the
+    error bar covers the true error of the fine level and of the extrapolated value."""
+    name, row = sphere_row
+    assert row["status"] == "minimum", row["message"]
+    assert row["lambda_min"] > 0
+    assert row["vertices_fine"] >= 2562
+    assert abs(row["E_extrapolated"] / THREE_PI - 1.0) < 5e-4
+    assert abs(row["E_relaxed_fine"] - THREE_PI) <= 1.5 * row["E_error"]
+    assert abs(row["E_extrapolated"] - THREE_PI) <= row["E_error"]
+    assert row["class"] == "sphere-like"
+    assert row["flags"] == ""
+
+
+def test_sphere_like_order_is_the_measured_one(sphere_row):
+    """The order ORDERS uses for the sphere-like family is what the errors against 3 pi show:
+    log(e_642 / e_2562) / log(h_642 / h_2562) within 0.25 of it (measured 2.0; 40,962 vertices: 2.0)."""
+    name, row = sphere_row
+    e_c = abs(row["E_relaxed"] - THREE_PI)
+    e_f = abs(row["E_relaxed_fine"] - THREE_PI)
+    # the levels are one uniform subdivision apart: h halves
+    p = np.log(e_c / e_f) / np.log(2.0)
+    assert p == pytest.approx(ORDERS["sphere-like"], abs=0.25), (name, e_c, e_f)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(vertices=0), "vertices"),
+    (dict(target=-1.0), "target"),
+    (dict(core=-0.1), "core"),
+    (dict(vertices=642, max_vertices=1000), "cannot hold the fine level"),
+])
+def test_bad_options(kw, match):
+    with pytest.raises(ValueError, match=match):
+        ResolveOptions(**kw)
