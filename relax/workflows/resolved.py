@@ -62,9 +62,8 @@ log = logging.getLogger(__name__)
 #: convergence order of the relaxed energy per shape family.  Measured for the sphere-like family
 #: (tests/test_resolved.py: errors against 3 pi of the relaxed sphere and icosahedron at r 0.5,
 #: Gamma 3 fall with order 1.99 from 642 to 2,562 vertices, 2.0 to 40,962).  The icosahedral and
-#: platelet families have no minimum with a known energy; their order is taken as the same 2 (the
-#: discretisation of every term is second order on smooth surfaces; the fixed templates' energies
-#: converge so), and a row whose two levels disagree in class or in the sign of lambda_min is flagged.
+#: platelet families have no minimum with a known energy; their order is assumed to be the same 2
+#: (every term converges at second order on the sphere, tests/test_energy_terms.py), and a row whose two levels disagree in class or in the sign of lambda_min is flagged.
 ORDERS = {"sphere-like": 2.0, "icosahedral": 2.0, "platelet": 2.0, "other": 2.0}
 
 #: the keys of a row (besides the five terms, fine level)
