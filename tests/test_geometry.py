@@ -36,6 +36,8 @@ def test_kernels_match_reference(small_mesh):
     assert g.integrated_mean_curvature_edges(v, f) == pytest.approx(ref.dihedral_sum(v, f), rel=1e-10)
     vol, wall = ref.volume_and_wall(v, f)
     assert g.enclosed_volume(v, f) == pytest.approx(vol, rel=1e-12)
+    from relax.mesh.measures import enclosed_volume as numpy_volume   # the plain-numpy twin
+    assert numpy_volume(v, f) == pytest.approx(vol, rel=1e-12)
     assert g.buoyancy_integral(v, f) == pytest.approx(wall, rel=1e-10)
 
 

@@ -4,8 +4,8 @@
   orientation, signed volume
 - :mod:`.topology` — :class:`~.topology.Topology`: edges, edge-face wings, face adjacency and
   vertex rings of a face array, each computed once
-- :mod:`.geometry` — numba kernels: normals, areas, cotangents, curvatures; the one volume
-  (``enclosed_volume``), ``equivalent_radius`` R = (3V / 4 pi)^(1/3), ``normalise_to_unit_radius``
+- :mod:`.geometry` — numba kernels: normals, areas, cotangents, curvatures; the volume
+  (``enclosed_volume``, compiled; :mod:`.measures` has its plain-numpy twin), ``equivalent_radius`` R = (3V / 4 pi)^(1/3), ``normalise_to_unit_radius``
   and ``as_arrays``, the one coercion of the kernels' inputs
 - :mod:`.defects` — :class:`Defects` (disclination positions and charges) and their files
 - :mod:`.quality` — triangle-quality statistics (one function, one set of keys)

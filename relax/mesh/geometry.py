@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from .measures import as_arrays, enclosed_volume, equivalent_radius
+from .measures import as_arrays, equivalent_radius
 from .topology import Topology
 
 __all__ = [
@@ -349,6 +349,18 @@ def angle_deficit(vertices, faces):
 def surface_area(vertices, faces):
     """Total area."""
     return float(face_areas(vertices, faces).sum())
+
+
+def enclosed_volume(vertices, faces):
+    """Signed enclosed volume (positive for outward faces): ``sum a . (b x c) / 6`` over faces.
+
+    The compiled twin of :func:`relax.mesh.measures.enclosed_volume` (the plain-numpy
+    definition that :class:`relax.mesh.Mesh` uses without loading numba): the same formula in
+    one pass over the faces (:func:`_wall_moments`), equal to rounding and 10-30x faster, for
+    the relaxer's and the stress solver's per-evaluation volume.
+    """
+    v, f = as_arrays(vertices, faces)
+    return float(_wall_moments(v, f, 0.0)[0])
 
 
 def normalise_to_unit_radius(vertices, faces):

@@ -2,7 +2,9 @@
 
 Plain numpy, no compiled kernel and no scipy, so that :class:`relax.mesh.Mesh` and a cached
 template load without the numerical stack (``import shapes.templates`` stays light).
-:mod:`relax.mesh.geometry` re-exports all three; they are the package's one definition.
+:mod:`relax.mesh.geometry` re-exports the coercion and the radius; its ``enclosed_volume`` is the
+same formula compiled (one pass over the faces, for the relaxer's per-evaluation volume), equal
+to this one to rounding.
 """
 from __future__ import annotations
 
