@@ -44,6 +44,7 @@ import scipy.sparse.linalg as spl
 from ..energy.volume import volume_and_gradient
 from ..mesh import geometry as geo
 from ..mesh.base import unique_edges
+from ..stress.sparse import ldl_solve, sorted_diagonal_first
 
 __all__ = ["BendingMetric", "constraint_basis", "SPDFactor"]
 
@@ -55,7 +56,11 @@ class SPDFactor:
     """Sparse factorisation of a symmetric positive definite matrix on a mesh graph.
 
     Nested-dissection order of the vertex graph (:func:`relax.stress.nested_dissection_order`)
-    and a SuperLU factorisation without pivoting in that order.
+    and a SuperLU factorisation without pivoting in that order, ``L D Lᵀ`` (SuperLU's unit lower
+    factor and the diagonal of its upper one).  Solves run the compiled sweep
+    :func:`relax.stress.sparse.ldl_solve` on that factor (blocks of four columns, then single
+    ones: two compiled specialisations), about twice as fast as SuperLU's own solve and free of
+    BLAS threads; should SuperLU ever permute, its own solve is used.
 
     Parameters
     ----------
@@ -70,12 +75,42 @@ class SPDFactor:
         self.lu = spl.splu(Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                            options=dict(SymmetricMode=True, Equil=False))
         self.n = A.shape[0]
+        self._ldl = None
+        ident = np.arange(self.n)
+        if np.array_equal(self.lu.perm_r, ident) and np.array_equal(self.lu.perm_c, ident):
+            L = self.lu.L
+            if not sorted_diagonal_first(L.indptr, L.indices):
+                L.sort_indices()
+            if sorted_diagonal_first(L.indptr, L.indices):   # unit diagonal first in each column
+                self._ldl = (np.ascontiguousarray(L.indptr, dtype=np.int64),
+                             np.ascontiguousarray(L.indices, dtype=np.int64),
+                             np.ascontiguousarray(L.data, dtype=np.float64),
+                             np.ascontiguousarray(1.0 / self.lu.U.diagonal(), dtype=np.float64))
+
+    def solve_ordered(self, B):
+        """``B <- Aₚ⁻¹ B`` in place for an (n, r) C-contiguous float64 block already in elimination order."""
+        if self._ldl is None:
+            B[...] = self.lu.solve(B)
+            return B
+        Lp, Li, Lx, Dinv = self._ldl
+        r = B.shape[1]
+        j = 0
+        while j + 4 <= r:
+            ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3))
+            j += 4
+        while j < r:
+            ldl_solve(Lp, Li, Lx, Dinv, B, (j,))
+            j += 1
+        return B
 
     def solve(self, b):
         """``A⁻¹ b`` for (n,) or (n, r) ``b``."""
-        out = np.empty_like(b, dtype=np.float64)
-        out[self.order] = self.lu.solve(np.ascontiguousarray(b[self.order], dtype=np.float64))
-        return out
+        b = np.asarray(b, dtype=np.float64)
+        B = np.ascontiguousarray(b[self.order].reshape(self.n, -1))
+        self.solve_ordered(B)
+        out = np.empty((self.n, B.shape[1]))
+        out[self.order] = B
+        return out.reshape(b.shape)
 
 
 def _graph_order(vertices, faces, keep=None):
@@ -190,6 +225,8 @@ class BendingMetric:
         self._f1 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
         same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
         self._f2 = self._f1 if same else SPDFactor((Lf + self.alphas[1] * Mf).tocsc(), self.order)
+        self._free_order = np.flatnonzero(fr)[self._f1.order]
+        self._M_order = np.ascontiguousarray(self.M[self._free_order])
         self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
         self.MY = self.M[:, None] * self.Y
         self._PC = self.solve_unconstrained(self.MY)
@@ -198,12 +235,15 @@ class BendingMetric:
     # -- P^-1 ------------------------------------------------------------------
     def solve_unconstrained(self, g):
         """``P⁻¹ g`` on the free vertices (zero on held ones), (n,) or (n, r)."""
-        fr = self.free
-        out = np.zeros(g.shape)
-        gf = g[fr]
-        Mf = self.M[fr] if g.ndim == 1 else self.M[fr][:, None]
-        out[fr] = self._f2.solve(Mf * self._f1.solve(gf))
-        return out
+        g = np.asarray(g, dtype=np.float64)
+        idx = self._free_order          # free vertices in elimination order
+        B = np.ascontiguousarray(g[idx].reshape(len(idx), -1))
+        self._f1.solve_ordered(B)
+        B *= self._M_order[:, None]
+        self._f2.solve_ordered(B)
+        out = np.zeros((self.n, B.shape[1]))
+        out[idx] = B
+        return out.reshape(g.shape)
 
     def solve(self, g):
         """``P_S⁻¹ g``: the inverse of P restricted to S (the output is in S)."""
