@@ -31,6 +31,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
@@ -123,15 +124,17 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
 
 
 def _real_harmonics(directions, lmax):
-    from scipy.special import sph_harm_y
+    from scipy.special import sph_harm_y_all
 
     d = directions
     theta = np.arccos(np.clip(d[:, 2], -1.0, 1.0))
     phi = np.arctan2(d[:, 1], d[:, 0])
+    # every degree and order in one recurrence (the same numbers as sph_harm_y(l, m, ...) one by one)
+    Yall = sph_harm_y_all(lmax, lmax, theta, phi)
     cols, degree = [], []
     for l in range(lmax + 1):
         for m in range(-l, l + 1):
-            Y = sph_harm_y(l, abs(m), theta, phi)
+            Y = Yall[l, abs(m)]
             cols.append(np.sqrt(2.0) * Y.imag if m < 0 else (Y.real if m == 0 else np.sqrt(2.0) * Y.real))
             degree.append(l)
     return np.stack(cols, axis=1), np.array(degree)
@@ -162,15 +165,22 @@ def harmonic_degrees(vertices, vectors, areas, lmax=8):
     B, deg = _real_harmonics(d, lmax)
     w = np.sqrt(areas)
     V = np.asarray(vectors, dtype=np.float64).reshape(len(X), -1)
-    coef, *_ = np.linalg.lstsq(w[:, None] * B, w[:, None] * V, rcond=None)
-    Bc = B @ coef
+    # least squares by a thin QR (the harmonics are independent on any mesh of more than (lmax+1)^2
+    # vertices): the same coefficients as an SVD solve to rounding, several times cheaper
+    # (an SVD solve where the fit is near rank-deficient: directions bunched on a strange shape)
+    wB, wV = w[:, None] * B, w[:, None] * V
+    Q, Rq = np.linalg.qr(wB)
+    dR = np.abs(np.diag(Rq))
+    if dR.min() > 1e-8 * dR.max():
+        coef = sla.solve_triangular(Rq, Q.T @ wV)
+    else:
+        coef, *_ = np.linalg.lstsq(wB, wV, rcond=None)
     out = np.zeros((V.shape[1], lmax + 1))
     tot = np.einsum("ij,ij->j", V, areas[:, None] * V)
     for l in range(lmax + 1):
         sel = deg == l
         Bl = B[:, sel] @ coef[sel]
         out[:, l] = np.einsum("ij,ij->j", Bl, areas[:, None] * Bl) / np.where(tot > 0, tot, 1.0)
-    del Bc
     return out
 
 
