@@ -16,11 +16,19 @@ __all__ = ["as_arrays", "enclosed_volume", "equivalent_radius"]
 def as_arrays(vertices, faces):
     """The arrays a kernel takes: contiguous ``vertices (n, 3) float64``, ``faces (m, 3) int64``.
 
-    Coercion only (no copy when the input already is such an array, no validation): the one
-    converter of every public wrapper of the kernels, here and in :mod:`relax.energy`.
+    Coercion only (no copy when the input already is such a writable array, no validation): the
+    one converter of every public wrapper of the kernels, here and in :mod:`relax.energy`.  A
+    read-only array (a frozen :class:`relax.mesh.Mesh`'s, a cached template's) is copied: numba
+    compiles a separate specialisation of every kernel for read-only arguments (each of the fused
+    energy kernel's costs ~6 s on a fresh clone), so the kernels only ever see writable ones.
     """
-    return (np.ascontiguousarray(vertices, dtype=np.float64),
-            np.ascontiguousarray(faces, dtype=np.int64))
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    if not v.flags.writeable:
+        v = v.copy()
+    if not f.flags.writeable:
+        f = f.copy()
+    return v, f
 
 
 def enclosed_volume(vertices, faces):

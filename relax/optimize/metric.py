@@ -59,7 +59,7 @@ class SPDFactor:
     and a SuperLU factorisation without pivoting in that order, ``L D Lᵀ`` (SuperLU's unit lower
     factor and the diagonal of its upper one).  Solves run the compiled sweep
     :func:`relax.stress.sparse.ldl_solve` on that factor (blocks of four columns, then single
-    ones: two compiled specialisations), about twice as fast as SuperLU's own solve and free of
+    ones), about twice as fast as SuperLU's own solve and free of
     BLAS threads; should SuperLU ever permute, its own solve is used.
 
     Parameters
@@ -82,8 +82,10 @@ class SPDFactor:
             if not sorted_diagonal_first(L.indptr, L.indices):
                 L.sort_indices()
             if sorted_diagonal_first(L.indptr, L.indices):   # unit diagonal first in each column
-                self._ldl = (np.ascontiguousarray(L.indptr, dtype=np.int64),
-                             np.ascontiguousarray(L.indices, dtype=np.int64),
+                # SuperLU's int32 index arrays, as the stress solver passes them: the same compiled
+                # specialisations of ldl_solve serve both
+                self._ldl = (np.ascontiguousarray(L.indptr, dtype=np.int32),
+                             np.ascontiguousarray(L.indices, dtype=np.int32),
                              np.ascontiguousarray(L.data, dtype=np.float64),
                              np.ascontiguousarray(1.0 / self.lu.U.diagonal(), dtype=np.float64))
 

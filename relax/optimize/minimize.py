@@ -286,8 +286,8 @@ class _Relaxation:
     # -- set-up --------------------------------------------------------------
     def start(self, vertices, faces, defect_vertices):
         o = self.opt
-        f = np.ascontiguousarray(faces, dtype=np.int64)
-        X = np.ascontiguousarray(vertices, dtype=np.float64).copy()
+        f = np.array(faces, dtype=np.int64)   # own, writable copies (the kernels' one specialisation)
+        X = np.array(vertices, dtype=np.float64)
         self.faces = f
         self.dv = None if defect_vertices is None else np.asarray(defect_vertices, np.int64).copy()
         self.V0 = geo.enclosed_volume(X, f)
