@@ -12,7 +12,8 @@ from relax.energy.total import Parameters
 from relax.mesh import geometry as geo
 from relax.optimize import RelaxOptions, relax_droplet
 from relax.optimize import minimize as mz
-from relax.optimize.hessian import assemble_geometric_hessian, hessian_colouring, hessian_vector_fd
+from relax.optimize.hessian import (MidpointWarmStart, assemble_geometric_hessian, hessian_colouring,
+                                   hessian_vector_fd)
 from relax.optimize.metric import BendingMetric
 from relax.optimize.objective import DropletObjective
 from relax.optimize.stability import harmonic_degrees, lowest_eigenpairs
@@ -68,6 +69,33 @@ def test_hessian_vector_product_is_symmetric_and_matches_second_differences(name
     h = 1e-5 * edge / np.abs(v).max()
     d2 = (obj(u + h * v)[0] - 2 * obj(u)[0] + obj(u - h * v)[0]) / h**2
     assert abs(v @ Hv - d2) <= 1e-4 * abs(d2)
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_midpoint_warm_start_changes_hessian_vector_products_within_the_stress_tolerance(name):
+    """Warm starts about u (MidpointWarmStart) move H v by no more than the stress solver's tolerance
+    allows (1e-13 on sigma, amplified by 1/step ~ 1e7) and never take more sweeps on the minus side
+    (here 3 either way; on the relaxed 2,562-vertex sphere at the paper's point half the minus solves drop
+    from 4 sweeps to 3)."""
+    obj, edge, rng = _objective(name, 4.0, 0.0)
+    u = 0.001 * rng.standard_normal(len(obj.base))
+    vs = [rng.standard_normal(len(u)) for _ in range(3)]
+    solver = obj.stress_solver
+    obj(u)
+    cold, cold_sweeps = [], []
+    for v in vs:
+        cold.append(hessian_vector_fd(obj, u, v, edge))
+        cold_sweeps.append(max(solver.last["applications"], default=0))
+    sweeps = []
+    obj(u)
+    warm = MidpointWarmStart(solver)
+    hot = []
+    for v in vs:
+        hot.append(hessian_vector_fd(obj, u, v, edge, warm=warm))
+        sweeps.append(max(solver.last["applications"], default=0))
+    for a, b in zip(cold, hot):
+        assert np.max(np.abs(a - b)) <= 1e-5 * np.max(np.abs(a))
+    assert all(h <= c for h, c in zip(sweeps, cold_sweeps)), (sweeps, cold_sweeps)
 
 
 @pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])

@@ -31,7 +31,7 @@ from numba import njit
 from ..energy.fused import geometric_energies_and_gradients
 
 __all__ = ["hessian_vector_fd", "hessian_colouring", "assemble_geometric_hessian", "HessianOperator",
-           "FD_STEP"]
+           "MidpointWarmStart", "FD_STEP"]
 
 #: central-difference step, as a fraction of the mean edge length per unit of max|v|
 FD_STEP = 1e-6
@@ -42,7 +42,43 @@ def _fd_scale(v, edge):
     return 0.0 if vmax == 0 else FD_STEP * edge / vmax
 
 
-def hessian_vector_fd(fun, u, v, edge):
+class MidpointWarmStart:
+    """Initial guesses of an iterative stress solver for central differences about one point.
+
+    Taken when the solver's last call was at the midpoint ``u`` (its kept solution is then
+    ``x(u)``): the ``+`` evaluation starts from ``x(u)`` (error ``O(s)``), the ``−`` one from
+    ``2 x(u) − x(u + s v)`` (error ``O(s²)``, below the solver's tolerance), instead of each from
+    the previous call's solution.  Only the solver's starting points change, so the results
+    change within its tolerance while the ``−`` solves need fewer sweeps.
+
+    Parameters
+    ----------
+    solver : relax.stress.StressSolver or None
+        None (no stretching): both methods do nothing.
+    """
+
+    def __init__(self, solver):
+        self.solver = solver
+        self.mid = None if solver is None else solver.warm_start()
+
+    def plus(self):
+        if self.mid is not None:
+            self.solver.set_warm_start(self.mid)
+
+    def minus(self):
+        if self.mid is None:
+            return
+        cur = self.solver.warm_start()
+        if cur is None:
+            return
+        W, have_p = cur
+        W0, have_p0 = self.mid
+        cols = 4 if (have_p and have_p0) else 2
+        W[:, :cols] = 2.0 * W0[:, :cols] - W[:, :cols]
+        self.solver.set_warm_start((W, have_p))
+
+
+def hessian_vector_fd(fun, u, v, edge, warm=None):
     """``H v`` of ``fun(u) -> (f, g)`` by central differences of the gradient.
 
     Parameters
@@ -53,6 +89,8 @@ def hessian_vector_fd(fun, u, v, edge):
     edge : float
         Length scale of the variables (the mean edge length): the step is
         ``FD_STEP * edge`` for the largest component of ``v``.
+    warm : MidpointWarmStart, optional
+        Initial guesses of the objective's stress solver about ``u``.
 
     Returns
     -------
@@ -61,7 +99,11 @@ def hessian_vector_fd(fun, u, v, edge):
     s = _fd_scale(v, edge)
     if s == 0.0:
         return np.zeros_like(v)
+    if warm is not None:
+        warm.plus()
     gp = fun(u + s * v)[1]
+    if warm is not None:
+        warm.minus()
     gm = fun(u - s * v)[1]
     return (gp - gm) / (2.0 * s)
 
@@ -175,12 +217,15 @@ class HessianOperator:
         displacement ``u`` from the point (None without stretching).
     edge : float
         Length scale of the central differences.
+    warm : MidpointWarmStart, optional
+        Initial guesses of the stress solver about the point.
     """
 
-    def __init__(self, H_local, stretching_gradient=None, edge=1.0):
+    def __init__(self, H_local, stretching_gradient=None, edge=1.0, warm=None):
         self.H = H_local.tocsr()
         self.grad_s = stretching_gradient
         self.edge = float(edge)
+        self.warm = warm
         self.n_products = 0
 
     def __call__(self, V):
@@ -193,6 +238,11 @@ class HessianOperator:
                 v = V2[:, j]
                 s = _fd_scale(v, self.edge)
                 if s > 0:
-                    out[:, j] += (self.grad_s(s * v) - self.grad_s(-s * v)) / (2.0 * s)
+                    if self.warm is not None:
+                        self.warm.plus()
+                    gp = self.grad_s(s * v)
+                    if self.warm is not None:
+                        self.warm.minus()
+                    out[:, j] += (gp - self.grad_s(-s * v)) / (2.0 * s)
         self.n_products += V2.shape[1]
         return out[:, 0] if one else out

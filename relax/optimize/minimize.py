@@ -70,7 +70,8 @@ import numpy as np
 from ..energy.total import Parameters
 from ..mesh import geometry as geo
 from ..mesh.descriptors import classify_shape, left_family, shape_descriptors
-from .hessian import HessianOperator, assemble_geometric_hessian, hessian_colouring, hessian_vector_fd
+from .hessian import (HessianOperator, MidpointWarmStart, assemble_geometric_hessian, hessian_colouring,
+                      hessian_vector_fd)
 from .lbfgs import LBFGSOptions, LBFGSState, lbfgs_step, new_state
 from .metric import BendingMetric
 from .newton import truncated_newton_step
@@ -484,11 +485,14 @@ class _Relaxation:
         if self.radius is None:
             self.radius = o.newton_radius * np.sqrt(float(np.sum(metric.M)))
         obj = self.obj
+        # the stress solver's last call was at u (the accepted point): central differences about u
+        # start its iterations there (fewer sweeps, same results within its tolerance)
+        warm = MidpointWarmStart(obj.stress_solver) if obj.use_stress else None
 
         def hessp(v):
             self.counts["hv_newton"] += 1
             self.counts["nfev"] += 2
-            return hessian_vector_fd(obj, u, np.where(free, v, 0.0), self.edge0)
+            return hessian_vector_fd(obj, u, np.where(free, v, 0.0), self.edge0, warm=warm)
 
         target = max(0.1 * o.gtol, 1e-2 * fd)
         step = truncated_newton_step(hessp, np.where(free, g, 0.0), metric, self.area0, target, self.radius,
@@ -550,7 +554,9 @@ class _Relaxation:
                 self.counts["nfev"] += 1
                 return w["E_S"] * np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals),
                                             obj.normals)
-        op = HessianOperator(H, grad_s, edge=self.edge0)
+        # the stress solver's last call was at P (just above): warm starts about P
+        op = HessianOperator(H, grad_s, edge=self.edge0,
+                             warm=MidpointWarmStart(obj.stress_solver) if obj.use_stress else None)
         mask = np.where(free, 1.0, 0.0)
 
         def apply(V):

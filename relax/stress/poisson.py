@@ -962,6 +962,24 @@ class StressSolver:
         self._stale = bool(flags[0])
         self._have_p = have_p and self._warm is not None
 
+    def warm_start(self):
+        """A copy of the initial guesses of the next call: ``(warm (N, 4), adjoint guesses valid)`` or None."""
+        return None if self._warm is None else (self._warm.copy(), self._have_p)
+
+    def set_warm_start(self, warm):
+        """Replace the initial guesses by ``warm`` (from :meth:`warm_start`, or None: leave them).
+
+        Only where the next call starts its iteration changes (not the kept factor): the results
+        change within the solver's tolerance and the number of sweeps can fall.
+        """
+        if warm is None or self._warm is None:
+            return
+        W, have_p = warm
+        if W.shape != self._warm.shape:
+            raise StressError(f"warm start must have shape {self._warm.shape}, got {W.shape}")
+        self._warm[:, :] = W
+        self._have_p = bool(have_p)
+
     @classmethod
     def from_state(cls, faces, defects, defect_vertices, state, **kwargs):
         """A solver for ``faces`` in the state :meth:`get_state` returned."""
