@@ -81,12 +81,25 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
     b = int(min(k + extra, max(nfree // 3, k)))
     Mi = np.where(metric.free, 1.0 / metric.M, 0.0)
 
+    last = {}
+
     def A(X):
         X = np.asarray(X)
         one = X.ndim == 1
         X2 = X[:, None] if one else X
         Z = metric.projT(np.asarray(hessop(metric.proj(X2))).reshape(X2.shape))
+        last["in"], last["out"] = np.array(X2), np.array(Z)
         return Z[:, 0] if one else Z
+
+    def A_of_result(X):
+        """``A X`` for LOBPCG's returned block: its last product was of a block spanning X
+        (the final Rayleigh-Ritz), so combine that product instead of applying A again."""
+        Xin = last.get("in")
+        if Xin is not None and Xin.shape[1] >= X.shape[1]:
+            C = np.linalg.lstsq(Xin, X, rcond=None)[0]
+            if np.max(np.abs(Xin @ C - X)) <= 1e-10 * np.max(np.abs(X)):
+                return last["out"] @ C
+        return A(X)
 
     def Pinv(X):
         return metric.solve(np.asarray(X))
@@ -112,7 +125,7 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
         done += it
         o = np.argsort(lam)
         lam, X = np.asarray(lam[o], dtype=np.float64), np.asarray(X[:, o], dtype=np.float64)
-        R = A(X[:, :k]) - (metric.M[:, None] * X[:, :k]) * lam[:k]
+        R = A_of_result(X[:, :k]) - (metric.M[:, None] * X[:, :k]) * lam[:k]
         res = np.sqrt(np.einsum("ij,ij->j", R, Mi[:, None] * R))
         if np.all(res < tol * np.maximum(np.abs(lam[:k]), 1.0)):
             break
