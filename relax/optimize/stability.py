@@ -31,6 +31,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
@@ -80,12 +81,25 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
     b = int(min(k + extra, max(nfree // 3, k)))
     Mi = np.where(metric.free, 1.0 / metric.M, 0.0)
 
+    last = {}
+
     def A(X):
         X = np.asarray(X)
         one = X.ndim == 1
         X2 = X[:, None] if one else X
         Z = metric.projT(np.asarray(hessop(metric.proj(X2))).reshape(X2.shape))
+        last["in"], last["out"] = np.array(X2), np.array(Z)
         return Z[:, 0] if one else Z
+
+    def A_of_result(X):
+        """``A X`` for LOBPCG's returned block: its last product was of a block spanning X
+        (the final Rayleigh-Ritz), so combine that product instead of applying A again."""
+        Xin = last.get("in")
+        if Xin is not None and Xin.shape[1] >= X.shape[1]:
+            C = np.linalg.lstsq(Xin, X, rcond=None)[0]
+            if np.max(np.abs(Xin @ C - X)) <= 1e-10 * np.max(np.abs(X)):
+                return last["out"] @ C
+        return A(X)
 
     def Pinv(X):
         return metric.solve(np.asarray(X))
@@ -111,7 +125,7 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
         done += it
         o = np.argsort(lam)
         lam, X = np.asarray(lam[o], dtype=np.float64), np.asarray(X[:, o], dtype=np.float64)
-        R = A(X[:, :k]) - (metric.M[:, None] * X[:, :k]) * lam[:k]
+        R = A_of_result(X[:, :k]) - (metric.M[:, None] * X[:, :k]) * lam[:k]
         res = np.sqrt(np.einsum("ij,ij->j", R, Mi[:, None] * R))
         if np.all(res < tol * np.maximum(np.abs(lam[:k]), 1.0)):
             break
@@ -123,15 +137,17 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
 
 
 def _real_harmonics(directions, lmax):
-    from scipy.special import sph_harm_y
+    from scipy.special import sph_harm_y_all
 
     d = directions
     theta = np.arccos(np.clip(d[:, 2], -1.0, 1.0))
     phi = np.arctan2(d[:, 1], d[:, 0])
+    # every degree and order in one recurrence (the same numbers as sph_harm_y(l, m, ...) one by one)
+    Yall = sph_harm_y_all(lmax, lmax, theta, phi)
     cols, degree = [], []
     for l in range(lmax + 1):
         for m in range(-l, l + 1):
-            Y = sph_harm_y(l, abs(m), theta, phi)
+            Y = Yall[l, abs(m)]
             cols.append(np.sqrt(2.0) * Y.imag if m < 0 else (Y.real if m == 0 else np.sqrt(2.0) * Y.real))
             degree.append(l)
     return np.stack(cols, axis=1), np.array(degree)
@@ -162,15 +178,22 @@ def harmonic_degrees(vertices, vectors, areas, lmax=8):
     B, deg = _real_harmonics(d, lmax)
     w = np.sqrt(areas)
     V = np.asarray(vectors, dtype=np.float64).reshape(len(X), -1)
-    coef, *_ = np.linalg.lstsq(w[:, None] * B, w[:, None] * V, rcond=None)
-    Bc = B @ coef
+    # least squares by a thin QR (the harmonics are independent on any mesh of more than (lmax+1)^2
+    # vertices): the same coefficients as an SVD solve to rounding, several times cheaper
+    # (an SVD solve where the fit is near rank-deficient: directions bunched on a strange shape)
+    wB, wV = w[:, None] * B, w[:, None] * V
+    Q, Rq = np.linalg.qr(wB)
+    dR = np.abs(np.diag(Rq))
+    if dR.min() > 1e-8 * dR.max():
+        coef = sla.solve_triangular(Rq, Q.T @ wV)
+    else:
+        coef, *_ = np.linalg.lstsq(wB, wV, rcond=None)
     out = np.zeros((V.shape[1], lmax + 1))
     tot = np.einsum("ij,ij->j", V, areas[:, None] * V)
     for l in range(lmax + 1):
         sel = deg == l
         Bl = B[:, sel] @ coef[sel]
         out[:, l] = np.einsum("ij,ij->j", Bl, areas[:, None] * Bl) / np.where(tot > 0, tot, 1.0)
-    del Bc
     return out
 
 
