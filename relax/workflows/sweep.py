@@ -79,6 +79,10 @@ COLUMNS = (["point", "r", "gamma", "template", "status", "lambda_min", "E_relaxe
               "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"])
 
 
+#: thread counts a process-pool worker starts with (unless the caller's environment sets them)
+SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 class SweepError(ValueError):
     """A sweep that cannot run (named field, reason)."""
 
@@ -391,6 +395,11 @@ def _executor(cfg: SweepConfig):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    # each task runs its kernels on one thread; so must BLAS (LOBPCG's block products): the spawned
+    # workers read these at import, and two workers x two BLAS threads oversubscribe two cores
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+    for k in SINGLE_THREAD_ENV:
+        os.environ.setdefault(k, "1")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
 
     def submit(task):
@@ -400,7 +409,15 @@ def _executor(cfg: SweepConfig):
         for fut in as_completed(futs):
             yield fut, fut.result()
 
-    return submit, done, (lambda: pool.shutdown(cancel_futures=True))
+    def close():
+        pool.shutdown(cancel_futures=True)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+    return submit, done, close
 
 
 def run_sweep(cfg: SweepConfig, progress=None):
