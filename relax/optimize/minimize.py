@@ -239,6 +239,8 @@ class RelaxResult:
         {newton, eigen}, hessian_assembly_calls, rebases, segments``.
     history : list of dict
         Per iteration: ``iteration, energy, gnorm, kind, segment``.
+    stress : relax.stress.StressResult or None
+        The stress solution of the final shape (the one ``final["E_S"]`` comes from), for output fields.
     """
 
     x: np.ndarray
@@ -261,6 +263,7 @@ class RelaxResult:
     upkeep: dict = field(default_factory=dict)
     work: dict = field(default_factory=dict)
     history: list = field(default_factory=list)
+    stress: object = None
 
 
 #: a stall with a triangle this close to a right angle (degrees) is at a kink of the mixed areas
@@ -781,7 +784,8 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
             if callback(info) and run.status is None:
                 run.status, run.message = "interrupted", "stopped by request; resume from the checkpoint"
     P = run.physical()
-    final = record(P, run.faces, defects, run.dv, params, run.z_wall)
+    kept = {}
+    final = record(P, run.faces, defects, run.dv, params, run.z_wall, keep=kept)
     c = run.counts
     work = {"lbfgs_iterations": c["lbfgs_iterations"], "newton_steps": c["newton_steps"],
             "newton_rejected": c["newton_rejected"],
@@ -796,4 +800,5 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         nfev=c["nfev"], success=run.status == "minimum", status=run.status, message=run.message,
         initial=run.initial, final=final, gnorm=run.gnorm(),
         volume_error=abs(geo.enclosed_volume(P, run.faces) / run.V0 - 1.0), seconds=elapsed(),
-        stability=run.stability, saddles=list(run.saddles), upkeep=upk, work=work, history=list(run.history))
+        stability=run.stability, saddles=list(run.saddles), upkeep=upk, work=work, history=list(run.history),
+        stress=kept.get("stress"))

@@ -18,8 +18,11 @@ from ..mesh.descriptors import classify_shape, shape_descriptors
 __all__ = ["DropletObjective", "evaluate_terms", "record"]
 
 
-def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None):
+def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None, keep=None):
     """The five raw terms of a mesh (E_H signed), E_G from ``z_wall`` (default max z).
+
+    ``keep``: a dict that receives the stress solution under ``"stress"`` (for output fields,
+    so that they need no second solve).
 
     Returns
     -------
@@ -33,6 +36,8 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
 
         res = solve_stress(vertices, faces, defects, defect_vertices, phi=phi)
         out["E_S"], out["Phi"] = float(res.energy), float(res.phi)
+        if keep is not None:
+            keep["stress"] = res
     return out
 
 
@@ -229,10 +234,10 @@ class DropletObjective:
         return float(np.abs(G).max() / area)
 
 
-def record(P, faces, defects, defect_vertices, params, z_wall=None):
-    """Terms, total energy, descriptors and family of a physical state."""
+def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None):
+    """Terms, total energy, descriptors and family of a physical state (``keep``: see evaluate_terms)."""
     zw = z_wall if (z_wall is not None and params.pi > 0) else None
-    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw)
+    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep)
     t = {k: terms[k] for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
     if not np.isfinite(t["E_S"]):
         t["E_S"] = 0.0

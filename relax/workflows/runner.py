@@ -266,7 +266,7 @@ def _summary(prep: Prepared, res, extra=None):
 
 def _write_outputs(prep: Prepared, res, out: Path, fields_fn):
     v, f = res.x, res.faces
-    write_vtu(out / "final.vtu", v, f, fields_fn(v, f, res.defect_vertices), overwrite=True)
+    write_vtu(out / "final.vtu", v, f, fields_fn(v, f, res.defect_vertices, stress=res.stress), overwrite=True)
     png = None
     if prep.config.render:
         try:
@@ -320,9 +320,9 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     from ..viz.fields import surface_fields
     from ..stress.poisson import solve_stress
 
-    def fields_fn(v, f, dv):
-        st = None
-        if prep.defects is not None and dv is not None:
+    def fields_fn(v, f, dv, stress=None):
+        st = stress    # the final shape's solution from its record: no second solve
+        if st is None and prep.defects is not None and dv is not None:
             try:
                 st = solve_stress(v, f, prep.defects, dv)
             except Exception as exc:  # pragma: no cover - output only
