@@ -41,7 +41,7 @@ def build_parser(prog=None):
     p.add_argument("--target", type=float, help="largest per-edge |H| x edge of a resolved minimum (default 0.5)")
     p.add_argument("--core", type=float, help="defect core size in R (default 0.04)")
     p.add_argument("--templates", help="comma-separated subset of sphere,icosahedron,platelet")
-    p.add_argument("--max-iter", dest="max_iter", type=int, help="relaxer iteration cap per level (default 500)")
+    p.add_argument("--max-iter", dest="max_iter", type=int, help="relaxer iteration cap per level (default 1000)")
     p.add_argument("--workers", type=int, help="local processes (default: all cores; 1 = serial)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (needs the [cluster] extra)")
     p.add_argument("--config", help="TOML or JSON file with the same keys")

@@ -143,7 +143,8 @@ class SweepConfig:
     target: float = 0.5       # largest per-edge |H| x edge of a resolved minimum
     core: float = DEFAULT_CORE
     templates: tuple = TEMPLATE_NAMES
-    max_iter: int = 500       # relaxer cap per relaxation (L-BFGS iterations + Newton steps)
+    max_iter: int = 1000      # relaxer cap per level (L-BFGS iterations + Newton steps): minima take <= 100,
+    #                           runaways need room to reach their named status (left_family, unbounded, ...)
     workers: int = 0          # 0: all cores; 1: serial
     scheduler: str | None = None
 
