@@ -61,7 +61,7 @@ class JobSettings:
     vertices: int = 642          # coarse level of every resolved minimum
     max_vertices: int = 10242    # vertex budget (fine level; the coarse level gets a quarter)
     target: float = 0.5          # per-edge |H| x edge of a resolved minimum
-    max_iter: int = 1000         # relaxer cap per level (minima take <= 100; runaways need room to end named)
+    max_iter: int = 1000         # relaxer cap per level (minima took <= 442 in the default job; runaways need room to end named)
     gravity_pi: float = 0.0      # the gravity slice (0: none)
     gravity_r: str = ""
     gravity_gamma: str = ""

@@ -143,7 +143,7 @@ class SweepConfig:
     target: float = 0.5       # largest per-edge |H| x edge of a resolved minimum
     core: float = DEFAULT_CORE
     templates: tuple = TEMPLATE_NAMES
-    max_iter: int = 1000      # relaxer cap per level (L-BFGS iterations + Newton steps): minima take <= 100,
+    max_iter: int = 1000      # relaxer cap per level (L-BFGS iterations + Newton steps): the default job's minima took <= 442,
     #                           runaways need room to reach their named status (left_family, unbounded, ...)
     workers: int = 0          # 0: all cores; 1: serial
     scheduler: str | None = None
