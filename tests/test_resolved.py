@@ -60,3 +60,22 @@ def test_sphere_like_order_is_the_measured_one(sphere_row):
 def test_bad_options(kw, match):
     with pytest.raises(ValueError, match=match):
         ResolveOptions(**kw)
+
+
+def test_a_coarse_level_grown_past_its_budget_is_under_resolved(monkeypatch):
+    """When upkeep grows the coarse level so that its fine level (4 n - 6) exceeds the budget, the row
+    ends `under_resolved` with no fine level, never `minimum` (the resolution study cannot be done)."""
+    import relax.workflows.resolved as rs
+
+    real = rs._relax_level
+
+    def grown(*args, **kw):
+        lv = real(*args, **kw)
+        lv.n_vertices = 700          # as if upkeep had split edges: 4 * 700 - 6 > 2562
+        return lv
+
+    monkeypatch.setattr(rs, "_relax_level", grown)
+    row = rs.resolved_minimum("sphere", SPHERE_POINT, ResolveOptions(vertices=642, max_vertices=2562))
+    assert row["status"] == "under_resolved"
+    assert row["vertices_fine"] == 0 and np.isnan(row["E_extrapolated"])
+    assert "2794 vertices, exceeds the budget of 2562" in row["message"]

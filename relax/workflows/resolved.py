@@ -238,6 +238,12 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
         row["status"] = "under_resolved"
         row["message"] = (f"a minimum with H_edge {c.h_edge:.3g} > {o.target:g} at {c.n_vertices} vertices: a feature "
                           f"is narrower than two edges within the coarse budget of {budget_c} vertices")
+    elif rc.status == "minimum" and o.fine and 4 * c.n_vertices - 6 > o.max_vertices:
+        # mesh upkeep (splits) grew the coarse level: its resolution study would not fit in the budget
+        row["status"] = "under_resolved"
+        row["message"] = (f"a minimum at {c.n_vertices} vertices (mesh upkeep grew the coarse level past its "
+                          f"budget of {budget_c}): its fine level, {4 * c.n_vertices - 6} vertices, exceeds the "
+                          f"budget of {o.max_vertices}")
     if row["status"] != "minimum" or not o.fine:
         row["seconds"] = time.perf_counter() - t0
         return row
