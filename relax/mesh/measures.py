@@ -32,18 +32,11 @@ def as_arrays(vertices, faces):
 
 
 def enclosed_volume(vertices, faces):
-    """Signed enclosed volume (positive for outward faces): ``sum a . (b x c) / 6`` over faces.
+    """Signed enclosed volume (a float, positive for outward faces) of ``vertices (n, 3) float64`` and
+    ``faces (m, 3) int64``: ``sum a . (b x c) / 6`` over the faces, in plain numpy.
 
-    The one volume of the package (``relax.mesh.signed_volume`` is this function).
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-    faces : (m, 3) int64
-
-    Returns
-    -------
-    float
+    ``relax.mesh.signed_volume`` is this function; :func:`relax.mesh.geometry.enclosed_volume` is its
+    compiled twin for the hot paths (tests/test_geometry.py checks that they agree).
     """
     v, f = as_arrays(vertices, faces)
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
