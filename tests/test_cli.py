@@ -136,3 +136,29 @@ def test_fast_exit_keeps_output_and_exit_codes(tmp_path):
     (tmp_path / "prog.py").write_text(code)
     r = run(tmp_path / "prog.py")
     assert r.returncode == 4 and r.stdout == "done\n" and (tmp_path / "handler_ran").exists()
+
+
+def test_write_figures_draws_once_and_saves_every_path(tmp_path, monkeypatch):
+    """One figure object for all requested files; each file is the format its name says."""
+    from relax.viz import plots
+    from relax.workflows.cli import write_figures
+    from relax.tables import load_table
+    from relax import phase
+
+    calls = []
+    real = plots.plot_phase_diagram
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(plots, "plot_phase_diagram", counted)
+    pd = phase.phase_diagram(load_table("paper"), 4.0, [0.0], r_range=(1.0, 100.0), gamma_range=(0.0, 1.3),
+                             n_r=40, n_gamma=30)
+    paths = [str(tmp_path / "a.png"), str(tmp_path / "a.svg")]
+    write_figures(paths, "plot_phase_diagram", pd)
+    assert len(calls) == 1
+    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in (tmp_path / "a.svg").read_bytes()[:2000]
+    write_figures([], "plot_phase_diagram", pd)
+    assert len(calls) == 1

@@ -14,7 +14,7 @@ import json
 import math
 import sys
 
-from relax.workflows.cli import add_figure_options, add_table_options, figure_paths
+from relax.workflows.cli import add_figure_options, add_table_options, figure_paths, write_figures
 
 
 def build_parser(prog=None) -> argparse.ArgumentParser:
@@ -56,11 +56,7 @@ def main(argv=None, prog=None) -> int:
                 raise ValueError(f"--upsilon-max must be a finite number > 0, got {top!r}")
             ups = np.linspace(0.0, top, args.n_upsilon)
         cs = phase.critical_sizes(table, gammas, pis, ups)
-        if figs:
-            from relax.viz.plots import plot_critical_sizes, save_figure
-            fig = plot_critical_sizes(cs)
-            for p in figs:
-                save_figure(fig, p)
+        write_figures(figs, "plot_critical_sizes", cs)
     except (ValueError, TableUnavailableError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from relax.workflows.cli import add_figure_options, add_table_options, figure_paths
+from relax.workflows.cli import add_figure_options, add_table_options, figure_paths, write_figures
 
 
 def build_parser(prog=None) -> argparse.ArgumentParser:
@@ -86,12 +86,8 @@ def main(argv=None, prog=None) -> int:
             curve = dgfit.predict_delta_gamma(table, R, Y_mN_per_m=res.Y_mN_per_m, H0_inv_nm=res.H0_inv_nm, **fixed)
             result = res.to_dict()
             result["curve"] = {"R_um": R, "delta_gamma_mN_per_m": curve}
-        if figs:
-            from relax.viz.plots import plot_delta_gamma, save_figure
-            fig = plot_delta_gamma(R, curve, fit=res, label=f"$Y$ = {args.Y:g} mN/m, $H_0^{{-1}}$ = {args.H0_inv:g} nm"
-                                   if args.predict else "model")
-            for p in figs:
-                save_figure(fig, p)
+        write_figures(figs, "plot_delta_gamma", R, curve, fit=res,
+                      label=f"$Y$ = {args.Y:g} mN/m, $H_0^{{-1}}$ = {args.H0_inv:g} nm" if args.predict else "model")
     except (ValueError, TableUnavailableError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

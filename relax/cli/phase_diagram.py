@@ -14,7 +14,7 @@ import argparse
 import json
 import sys
 
-from relax.workflows.cli import add_figure_options, add_table_options, figure_paths
+from relax.workflows.cli import add_figure_options, add_table_options, figure_paths, write_figures
 
 
 def build_parser(prog=None) -> argparse.ArgumentParser:
@@ -46,11 +46,7 @@ def main(argv=None, prog=None) -> int:
         pd = phase.phase_diagram(table, args.upsilon, pis, r_range=(args.r_min, args.r_max),
                                  gamma_range=(args.gamma_min, args.gamma_max), n_r=args.n_r,
                                  n_gamma=args.n_gamma)
-        if figs:
-            from relax.viz.plots import plot_phase_diagram, save_figure
-            fig = plot_phase_diagram(pd)
-            for p in figs:
-                save_figure(fig, p)
+        write_figures(figs, "plot_phase_diagram", pd)
     except (ValueError, TableUnavailableError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

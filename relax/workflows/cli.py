@@ -4,7 +4,7 @@ The scripts stay thin: each builds its parser from these and calls the library.
 """
 from __future__ import annotations
 
-__all__ = ["add_table_options", "add_figure_options", "figure_paths"]
+__all__ = ["add_table_options", "add_figure_options", "figure_paths", "write_figures"]
 
 
 def add_table_options(ap):
@@ -20,6 +20,17 @@ def add_figure_options(ap):
     ap.add_argument("--png", metavar="FILE", help="write the figure as PNG")
     ap.add_argument("--pdf", metavar="FILE", help="write the figure as PDF")
     ap.add_argument("--svg", metavar="FILE", help="write the figure as SVG")
+
+
+def write_figures(paths, plot, *args, **kwargs):
+    """Draw ``relax.viz.plots.<plot>(*args, **kwargs)`` once and save it to every path (none: nothing is imported)."""
+    if not paths:
+        return
+    from ..viz import plots
+
+    fig = getattr(plots, plot)(*args, **kwargs)
+    for p in paths:
+        plots.save_figure(fig, p)
 
 
 def figure_paths(args) -> list[str]:
