@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh.base import Mesh, MeshError
+from ..mesh.measures import as_mesh_arrays
 
 __all__ = ["read_mesh", "write_vtu", "write_pvd", "atomic_write_text", "write_json", "MeshError"]
 
@@ -176,12 +177,7 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
     from html import escape          # (xml.sax.saxutils pulls in urllib.request)
 
     p = _check_new(path, overwrite)
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    f = np.ascontiguousarray(faces, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"faces must have shape (m, 3), got {f.shape}")
+    v, f = as_mesh_arrays(vertices, faces)
     arrays = []
     for k, a in (point_data or {}).items():
         a = np.asarray(a)

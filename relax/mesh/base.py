@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .measures import as_arrays, enclosed_volume, equivalent_radius
+from .measures import as_arrays, as_mesh_arrays, enclosed_volume, equivalent_radius
 from .topology import Topology
 
 __all__ = [
@@ -107,10 +107,7 @@ def validate_closed_surface(vertices, faces, *, area_tol=AREA_TOL):
 def _validate(vertices, faces, area_tol=AREA_TOL):
     """:func:`validate_closed_surface`, also returning the :class:`Topology` it built."""
     v, f = _as_arrays(vertices, faces)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise MeshError(f"vertices must have shape (n, 3), got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3:
-        raise MeshError(f"faces must have shape (m, 3), got {f.shape}")
+    v, f = as_mesh_arrays(v, f, MeshError)
     if len(v) < 4 or len(f) < 4:
         raise MeshError(f"too few elements for a closed surface: {len(v)} vertices, {len(f)} faces")
     bad = np.flatnonzero(~np.all(np.isfinite(v), axis=1))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_arrays", "enclosed_volume", "equivalent_radius"]
+__all__ = ["as_arrays", "as_mesh_arrays", "enclosed_volume", "equivalent_radius"]
 
 
 def as_arrays(vertices, faces):
@@ -28,6 +28,17 @@ def as_arrays(vertices, faces):
         v = v.copy()
     if not f.flags.writeable:
         f = f.copy()
+    return v, f
+
+
+def as_mesh_arrays(vertices, faces, error=ValueError):
+    """:func:`as_arrays` plus the shape check of a public entry point: ``(n, 3)`` and ``(m, 3)``, else
+    ``error`` (the caller's exception class: MeshError, StressError, ...) naming the bad shape."""
+    v, f = as_arrays(vertices, faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise error(f"vertices must have shape (n, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise error(f"faces must have shape (m, 3), got {f.shape}")
     return v, f
 
 

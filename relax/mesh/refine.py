@@ -56,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import signed_volume
+from .measures import as_mesh_arrays
 from .geometry import mean_curvature, mixed_voronoi_areas, vertex_normals
 from .remesh import collapse_short_edges, flip_edges, tangential_smoothing
 
@@ -75,14 +76,7 @@ __all__ = [
 # ----------------------------------------------------------------------------
 # input checks and small helpers
 # ----------------------------------------------------------------------------
-def _arrays(vertices, faces):
-    V = np.ascontiguousarray(vertices, dtype=np.float64)
-    F = np.ascontiguousarray(faces, dtype=np.int64)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise ValueError(f"vertices must have shape (n, 3), got {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise ValueError(f"faces must have shape (m, 3), got {F.shape}")
-    return V, F
+_arrays = as_mesh_arrays
 
 
 def _protected(protected, n):

@@ -100,7 +100,8 @@ from numba.cpython.unsafe.tuple import tuple_setitem
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..mesh.defects import Defects
-from ..mesh.geometry import _face_geometry, as_arrays, enclosed_volume, equivalent_radius
+from ..mesh.geometry import _face_geometry, enclosed_volume, equivalent_radius
+from ..mesh.measures import as_mesh_arrays
 from ..mesh.topology import Topology
 from .sparse import ldl_solve, pcg, sorted_diagonal_first, spmv
 
@@ -693,11 +694,7 @@ def _check_defects(defects, defect_vertices, n):
 
 
 def _checked_arrays(vertices, faces):
-    v, f = as_arrays(vertices, faces)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise StressError(f"vertices must have shape (n, 3), got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3:
-        raise StressError(f"faces must have shape (m, 3), got {f.shape}")
+    v, f = as_mesh_arrays(vertices, faces, StressError)
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise StressError("faces refer to vertices out of range")
     return v, f
