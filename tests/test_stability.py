@@ -110,6 +110,10 @@ def test_assembled_local_hessian_matches_gradient_differences(name):
     pattern, colour = hessian_colouring(F, len(X))
     assert colour.max() + 1 < 60      # bounded by the 4-ring size, whatever the mesh size
     H, calls = assemble_geometric_hessian(X, F, N, weights, p, pattern, colour)
+    assert calls == colour.max() + 2      # forward differences: one call per colour and one at X
+    Hc, calls_c = assemble_geometric_hessian(X, F, N, weights, p, pattern, colour, scheme="central")
+    assert calls_c == 2 * (colour.max() + 1)
+    assert abs(H - Hc).max() <= 1e-6 * abs(Hc).max()
     rng = np.random.default_rng(1)
 
     def gl(u):
@@ -302,3 +306,25 @@ def test_sphere_spectrum_at_10242():
     res = relaxed("sphere", 10242, Parameters(10.0, 0.33), escape=False, eigenvalues=8)
     lam = [x for x, d in zip(res.stability["eigenvalues"], res.stability["mode"]["degrees"]) if d == 2]
     assert len(lam) == 5 and all(abs(x / -4.0 - 1) < 0.15 for x in lam), lam
+
+
+def test_real_harmonics_match_scipy_up_to_sign():
+    """Our plain-numpy real harmonics against scipy.special.sph_harm_y, degree by degree to l = 8."""
+    from scipy.special import sph_harm_y
+
+    from relax.optimize.stability import real_harmonics
+
+    rng = np.random.default_rng(11)
+    d = rng.standard_normal((400, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    Y, deg = real_harmonics(d, 8)
+    th, ph = np.arccos(d[:, 2]), np.arctan2(d[:, 1], d[:, 0])
+    k = 0
+    for l in range(9):
+        for m in range(-l, l + 1):
+            S = sph_harm_y(l, abs(m), th, ph)
+            ref = S.real if m == 0 else np.sqrt(2.0) * (S.imag if m < 0 else S.real)
+            assert deg[k] == l
+            assert min(np.abs(Y[:, k] - ref).max(), np.abs(Y[:, k] + ref).max()) < 1e-12
+            k += 1
+    assert Y.shape == (400, 81)

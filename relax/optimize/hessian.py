@@ -8,12 +8,13 @@ Two routes, checked against each other in the tests:
   O(ε²) and general; it costs two gradient evaluations.
 - :func:`assemble_geometric_hessian` — the sparse Hessian of the *local*
   Lagrangian ``E_W − r E_H + Γ r² E_C + Π r⁴ E_G − p V`` (p the pressure,
-  the volume multiplier), assembled column by column by central differences
+  the volume multiplier), assembled column by column by (forward) differences
   of the fused gradient kernel with a distance-4 colouring of the vertex
   graph: the gradient at a vertex depends on its 2-ring only, so columns whose
   vertices are more than four edges apart never share a row and can be
   perturbed together.  About 35 colours on these meshes, whatever their size:
-  70 kernel calls give the whole matrix.  At a stationary point, restricted
+  36 kernel calls (forward differences, one per colour and one at the point)
+  give the whole matrix.  At a stationary point, restricted
   to the constraint space S (:mod:`relax.optimize.metric`), it *is* the
   Hessian of the volume-constrained energy (the Hessian of the exact-volume
   objective there equals the Lagrangian Hessian on the constraint's tangent
@@ -31,10 +32,12 @@ from numba import njit
 from ..energy.fused import geometric_energies_and_gradients
 
 __all__ = ["hessian_vector_fd", "hessian_colouring", "assemble_geometric_hessian", "HessianOperator",
-           "MidpointWarmStart", "FD_STEP"]
+           "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP"]
 
 #: central-difference step, as a fraction of the mean edge length per unit of max|v|
 FD_STEP = 1e-6
+#: forward-difference step of the sparse assembly, as a fraction of the mean edge length
+ASSEMBLY_STEP = 1e-8
 
 
 def _fd_scale(v, edge):
@@ -151,7 +154,8 @@ def hessian_colouring(faces, n):
     return A2, colour
 
 
-def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None):
+def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None,
+                               scheme="forward"):
     """Sparse Hessian of the local Lagrangian ``Σ w_k E_k − p V`` in normal displacements.
 
     Parameters
@@ -169,36 +173,51 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
     z_wall : float, optional
         Fixed wall height for E_G (None: the highest vertex).
     edge : float, optional
-        Length scale of the central differences (default the mean edge length).
+        Length scale of the differences (default the mean edge length).
+    scheme : {"forward", "central"}
+        ``"forward"`` (default): ``(g(X + εn) − g(X)) / ε`` with ``ε = ASSEMBLY_STEP · edge``
+        (≈ √machine-ε, the textbook optimum of a one-sided difference): one kernel call per
+        colour plus one at X, entries within ~1e-7 of the central ones (relative to the largest;
+        measured on all three templates), far below what the eigenvalues need.  ``"central"``:
+        ``FD_STEP`` both ways, two calls per colour.
 
     Returns
     -------
     H : (n, n) csr_matrix, symmetric
     calls : int
-        Kernel calls used (two per colour).
+        Kernel calls used.
     """
+    if scheme not in ("forward", "central"):
+        raise ValueError(f"scheme must be 'forward' or 'central', got {scheme!r}")
     X = np.ascontiguousarray(X, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     n = len(X)
     if edge is None:
         edge = float(np.mean(np.linalg.norm(X[f[:, 0]] - X[f[:, 1]], axis=1)))
-    eps = FD_STEP * edge
+    central = scheme == "central"
+    eps = (FD_STEP if central else ASSEMBLY_STEP) * edge
     nc = int(colour.max()) + 1
     D = np.empty((n, nc))
     w = [float(x) for x in weights]
     dX = np.empty((n, 3))
+
+    def normal_force(P):
+        _, g, gv = geometric_energies_and_gradients(P, f, *w, z_wall=z_wall)
+        return np.einsum("ij,ij->i", g - pressure * gv, normals)
+
+    l0 = None if central else normal_force(X)
     for c in range(nc):
         sel = (colour == c)[:, None]
         np.multiply(normals, np.where(sel, eps, 0.0), out=dX)
-        _, gp, gvp = geometric_energies_and_gradients(X + dX, f, *w, z_wall=z_wall)
-        lp = np.einsum("ij,ij->i", gp - pressure * gvp, normals)
-        _, gm, gvm = geometric_energies_and_gradients(X - dX, f, *w, z_wall=z_wall)
-        lm = np.einsum("ij,ij->i", gm - pressure * gvm, normals)
-        D[:, c] = (lp - lm) / (2.0 * eps)
+        lp = normal_force(X + dX)
+        if central:
+            D[:, c] = (lp - normal_force(X - dX)) / (2.0 * eps)
+        else:
+            D[:, c] = (lp - l0) / eps
     rows = np.repeat(np.arange(n), np.diff(pattern.indptr))
     cols = pattern.indices
     H = sp.csr_matrix((D[rows, colour[cols]], (rows, cols)), shape=(n, n))
-    return (0.5 * (H + H.T)).tocsr(), 2 * nc
+    return (0.5 * (H + H.T)).tocsr(), (2 * nc if central else nc + 1)
 
 
 class HessianOperator:

@@ -35,7 +35,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
-__all__ = ["lowest_eigenpairs", "harmonic_degrees", "certificate"]
+__all__ = ["lowest_eigenpairs", "real_harmonics", "harmonic_degrees", "certificate"]
 
 
 def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, decide=0.0, chunk=5):
@@ -96,8 +96,14 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
         (the final Rayleigh-Ritz), so combine that product instead of applying A again."""
         Xin = last.get("in")
         if Xin is not None and Xin.shape[1] >= X.shape[1]:
-            C = np.linalg.lstsq(Xin, X, rcond=None)[0]
-            if np.max(np.abs(Xin @ C - X)) <= 1e-10 * np.max(np.abs(X)):
+            # coefficients by the normal equations (a small Gram matrix instead of an SVD of the
+            # tall block); the check below falls back to a fresh product if they are not exact
+            G = Xin.T @ Xin
+            try:
+                C = sla.solve(G, Xin.T @ X, assume_a="pos")
+            except (np.linalg.LinAlgError, ValueError):
+                return A(X)
+            if np.all(np.isfinite(C)) and np.max(np.abs(Xin @ C - X)) <= 1e-10 * np.max(np.abs(X)):
                 return last["out"] @ C
         return A(X)
 
@@ -136,21 +142,55 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
     return lam[:k], X[:, :k], res, done
 
 
-def _real_harmonics(directions, lmax):
-    from scipy.special import sph_harm_y_all
+def real_harmonics(directions, lmax):
+    """Real orthonormal spherical harmonics of every degree ``l <= lmax`` at unit directions.
 
-    d = directions
-    theta = np.arccos(np.clip(d[:, 2], -1.0, 1.0))
+    ``Y_l0 = N_l0 P_l^0(cos θ)``, ``Y_lm = √2 N_lm P_l^m(cos θ) cos mφ`` and ``Y_l,−m = √2 N_lm
+    P_l^m(cos θ) sin mφ`` (m > 0), ``N_lm² = (2l+1)/4π · (l−m)!/(l+m)!``, with the associated
+    Legendre functions from the standard three-term recurrences (no Condon–Shortley phase:
+    the degree powers do not depend on it).  Plain numpy, so the certificate needs no
+    ``scipy.special`` (a third of a second to import).
+
+    Parameters
+    ----------
+    directions : (N, 3) float64
+        Unit vectors.
+    lmax : int
+
+    Returns
+    -------
+    Y : (N, (lmax + 1)²) float64
+        Columns ordered by degree, then order ``m = −l … l``.
+    degree : ((lmax + 1)²,) int64
+    """
+    d = np.asarray(directions, dtype=np.float64)
+    x = np.clip(d[:, 2], -1.0, 1.0)
+    s = np.sqrt(np.maximum(1.0 - x * x, 0.0))
     phi = np.arctan2(d[:, 1], d[:, 0])
-    # every degree and order in one recurrence (the same numbers as sph_harm_y(l, m, ...) one by one)
-    Yall = sph_harm_y_all(lmax, lmax, theta, phi)
+    # normalised associated Legendre functions Pbar_l^m = N_lm P_l^m, by the stable recurrences in m, l
+    Pb = {}
+    pmm = np.full_like(x, np.sqrt(1.0 / (4.0 * np.pi)))
+    for m in range(lmax + 1):
+        if m > 0:
+            pmm = pmm * s * np.sqrt((2.0 * m + 1.0) / (2.0 * m))
+        Pb[m, m] = pmm
+        if m + 1 <= lmax:
+            Pb[m + 1, m] = np.sqrt(2.0 * m + 3.0) * x * pmm
+        for l in range(m + 2, lmax + 1):
+            a = np.sqrt((4.0 * l * l - 1.0) / (l * l - m * m))
+            b = np.sqrt(((l - 1.0) ** 2 - m * m) / (4.0 * (l - 1.0) ** 2 - 1.0))
+            Pb[l, m] = a * (x * Pb[l - 1, m] - b * Pb[l - 2, m])
     cols, degree = [], []
     for l in range(lmax + 1):
         for m in range(-l, l + 1):
-            Y = Yall[l, abs(m)]
-            cols.append(np.sqrt(2.0) * Y.imag if m < 0 else (Y.real if m == 0 else np.sqrt(2.0) * Y.real))
+            if m == 0:
+                cols.append(Pb[l, 0])
+            elif m > 0:
+                cols.append(np.sqrt(2.0) * Pb[l, m] * np.cos(m * phi))
+            else:
+                cols.append(np.sqrt(2.0) * Pb[l, -m] * np.sin(-m * phi))
             degree.append(l)
-    return np.stack(cols, axis=1), np.array(degree)
+    return np.stack(cols, axis=1), np.array(degree, dtype=np.int64)
 
 
 def harmonic_degrees(vertices, vectors, areas, lmax=8):
@@ -175,17 +215,23 @@ def harmonic_degrees(vertices, vectors, areas, lmax=8):
     c = X.mean(axis=0)
     d = X - c
     d /= np.linalg.norm(d, axis=1)[:, None]
-    B, deg = _real_harmonics(d, lmax)
+    B, deg = real_harmonics(d, lmax)
     w = np.sqrt(areas)
     V = np.asarray(vectors, dtype=np.float64).reshape(len(X), -1)
-    # least squares by a thin QR (the harmonics are independent on any mesh of more than (lmax+1)^2
-    # vertices): the same coefficients as an SVD solve to rounding, several times cheaper
-    # (an SVD solve where the fit is near rank-deficient: directions bunched on a strange shape)
+    # least squares by the normal equations: the area-weighted harmonics are nearly orthonormal on
+    # any roughly round shape (Gram matrix close to I), so one Cholesky of the small Gram matrix is
+    # accurate and several times cheaper than a QR of the tall one; an SVD solve where the fit is
+    # badly conditioned (directions bunched on a strange shape)
     wB, wV = w[:, None] * B, w[:, None] * V
-    Q, Rq = np.linalg.qr(wB)
-    dR = np.abs(np.diag(Rq))
-    if dR.min() > 1e-8 * dR.max():
-        coef = sla.solve_triangular(Rq, Q.T @ wV)
+    G = wB.T @ wB
+    try:
+        Lc = np.linalg.cholesky(G)
+        dL = np.abs(np.diag(Lc))
+        ok = dL.min() > 1e-4 * dL.max()
+    except np.linalg.LinAlgError:
+        ok = False
+    if ok:
+        coef = sla.cho_solve((Lc, True), wB.T @ wV)
     else:
         coef, *_ = np.linalg.lstsq(wB, wV, rcond=None)
     out = np.zeros((V.shape[1], lmax + 1))
