@@ -328,3 +328,16 @@ def test_real_harmonics_match_scipy_up_to_sign():
             assert min(np.abs(Y[:, k] - ref).max(), np.abs(Y[:, k] + ref).max()) < 1e-12
             k += 1
     assert Y.shape == (400, 81)
+
+
+def test_certificate_tilt_default_agrees_with_a_tight_rebase():
+    """Certifying within certify_tilt (1e-3 rad) of the shape's normals gives the eigenvalues and the
+    energy of a run that re-bases until the tilt is below 1e-6 rad, to 0.5 % and 1e-8 relative."""
+    params = Parameters(r=3.16, gamma=0.05, upsilon=4.0)
+    loose = relaxed("sphere", 642, params, eig_decide=False)
+    tight = relaxed("sphere", 642, params, eig_decide=False, certify_tilt=1e-6)
+    assert loose.status == tight.status == "minimum"
+    assert loose.work["rebases"] <= tight.work["rebases"]
+    assert abs(loose.fun - tight.fun) <= 1e-8 * abs(tight.fun)
+    a, b = np.array(loose.stability["eigenvalues"]), np.array(tight.stability["eigenvalues"])
+    assert np.max(np.abs(a - b) / np.abs(b)) < 5e-3
