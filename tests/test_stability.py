@@ -72,6 +72,47 @@ def test_hessian_vector_product_is_symmetric_and_matches_second_differences(name
 
 
 @pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+@pytest.mark.parametrize("upsilon, pi", [(0.0, 0.0), (4.0, 0.0), (0.0, 0.5)], ids=["bending", "stretching", "wall"])
+def test_forward_hessian_vector_product_matches_central(name, upsilon, pi):
+    """The relaxer's default products (one gradient evaluation from the known gradient) agree with
+    the central ones to O(step) = 1e-6 relative (asserted 1e-5: the third derivative's scale) and are
+    symmetric to the same order."""
+    obj, edge, rng = _objective(name, upsilon, pi)
+    u = 0.001 * rng.standard_normal(len(obj.base))
+    v, w = rng.standard_normal(len(u)), rng.standard_normal(len(u))
+    g0 = obj(u)[1]
+    Hv, Hw = hessian_vector_fd(obj, u, v, edge, g0=g0), hessian_vector_fd(obj, u, w, edge, g0=g0)
+    Hv_c = hessian_vector_fd(obj, u, v, edge)
+    assert np.max(np.abs(Hv - Hv_c)) <= 1e-5 * np.max(np.abs(Hv_c))
+    assert abs(w @ Hv - v @ Hw) <= 1e-5 * max(abs(w @ Hv), abs(v @ Hw))
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_hessian_operator_stretching_forward_matches_central(name):
+    """HessianOperator's stretching part: forward differences (one stress solve per product) against
+    central ones (two), 1e-5 relative, on a block of three vectors."""
+    import scipy.sparse as sp
+
+    from relax.optimize.hessian import HessianOperator
+
+    obj, edge, rng = _objective(name, 4.0, 0.0)
+    P = obj.physical(0.001 * rng.standard_normal(len(obj.base)))
+    n = len(P)
+
+    def grad_s(v):
+        return np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals), obj.normals)
+
+    V = rng.standard_normal((n, 3))
+    zero = sp.csr_matrix((n, n))
+    fwd = HessianOperator(zero, grad_s, edge=edge)(V)
+    cen = HessianOperator(zero, grad_s, edge=edge, central=True)(V)
+    assert np.max(np.abs(fwd - cen)) <= 1e-5 * np.max(np.abs(cen))
+    # symmetry on the operator's scale (these random pairings nearly cancel: |v1 . H v0| << |v1| |H v0|)
+    scale = np.linalg.norm(V[:, 1]) * np.linalg.norm(cen[:, 0])
+    assert abs(V[:, 1] @ fwd[:, 0] - V[:, 0] @ fwd[:, 1]) <= 1e-6 * scale
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
 def test_midpoint_warm_start_changes_hessian_vector_products_within_the_stress_tolerance(name):
     """Warm starts about u (MidpointWarmStart) move H v by no more than the stress solver's tolerance
     allows (1e-13 on sigma, amplified by 1/step ~ 1e7) and never take more sweeps on the minus side

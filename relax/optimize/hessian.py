@@ -81,8 +81,8 @@ class MidpointWarmStart:
         self.solver.set_warm_start((W, have_p))
 
 
-def hessian_vector_fd(fun, u, v, edge, warm=None):
-    """``H v`` of ``fun(u) -> (f, g)`` by central differences of the gradient.
+def hessian_vector_fd(fun, u, v, edge, warm=None, g0=None):
+    """``H v`` of ``fun(u) -> (f, g)`` by differences of the gradient.
 
     Parameters
     ----------
@@ -94,6 +94,10 @@ def hessian_vector_fd(fun, u, v, edge, warm=None):
         ``FD_STEP * edge`` for the largest component of ``v``.
     warm : MidpointWarmStart, optional
         Initial guesses of the objective's stress solver about ``u``.
+    g0 : (N,) float64, optional
+        The gradient at ``u``.  Given: forward differences ``(g(u + εv) − g0) / ε``, one
+        evaluation (truncation O(ε) ≈ 1e-6 relative, what a Newton step or an eigenvalue to
+        1e-4 needs); else central differences ``(g(u + εv) − g(u − εv)) / 2ε``, two.
 
     Returns
     -------
@@ -105,6 +109,8 @@ def hessian_vector_fd(fun, u, v, edge, warm=None):
     if warm is not None:
         warm.plus()
     gp = fun(u + s * v)[1]
+    if g0 is not None:
+        return (gp - g0) / s
     if warm is not None:
         warm.minus()
     gm = fun(u - s * v)[1]
@@ -225,7 +231,7 @@ class HessianOperator:
 
     ``H = H_local + w_S H_S``: the assembled sparse geometric Lagrangian
     Hessian, plus (with stretching) the stretching energy's Hessian applied
-    matrix-free by central differences of its analytic gradient along the
+    matrix-free by (forward) differences of its analytic gradient along the
     normals.
 
     Parameters
@@ -238,13 +244,19 @@ class HessianOperator:
         Length scale of the central differences.
     warm : MidpointWarmStart, optional
         Initial guesses of the stress solver about the point.
+    central : bool
+        Central differences of the stretching gradient (two stress solves per product);
+        default forward differences from the gradient at the point (one solve per product,
+        plus one for that gradient), O(FD_STEP) ≈ 1e-6 relative.
     """
 
-    def __init__(self, H_local, stretching_gradient=None, edge=1.0, warm=None):
+    def __init__(self, H_local, stretching_gradient=None, edge=1.0, warm=None, central=False):
         self.H = H_local.tocsr()
         self.grad_s = stretching_gradient
         self.edge = float(edge)
         self.warm = warm
+        self.central = bool(central)
+        self._g0 = None
         self.n_products = 0
 
     def __call__(self, V):
@@ -253,6 +265,8 @@ class HessianOperator:
         V2 = V[:, None] if one else V
         out = np.asarray(self.H @ V2)
         if self.grad_s is not None:
+            if not self.central and self._g0 is None:
+                self._g0 = np.asarray(self.grad_s(np.zeros(V2.shape[0])), dtype=np.float64)
             for j in range(V2.shape[1]):
                 v = V2[:, j]
                 s = _fd_scale(v, self.edge)
@@ -260,6 +274,9 @@ class HessianOperator:
                     if self.warm is not None:
                         self.warm.plus()
                     gp = self.grad_s(s * v)
+                    if not self.central:
+                        out[:, j] += (gp - self._g0) / s
+                        continue
                     if self.warm is not None:
                         self.warm.minus()
                     out[:, j] += (gp - self.grad_s(-s * v)) / (2.0 * s)

@@ -121,6 +121,11 @@ class RelaxOptions:
         LOBPCG iterations at most.
     eig_margin : float
         ``minimum`` needs ``λ_min > eig_margin``, ``saddle`` ``λ_min < −eig_margin`` (κ/R⁴).
+    central_hv : bool
+        Hessian–vector products of the Newton steps and of the stretching part of the
+        certificate by central differences of the gradient (two evaluations each); default
+        forward differences from the gradient already known at the point (one evaluation,
+        O(1e-6) relative).
     certify_tilt : float
         A stationary point is certified along the base normals when they are within this angle
         (rad) of the shape's own normals; else the run re-bases first (and Newton polishes on the
@@ -170,6 +175,7 @@ class RelaxOptions:
     eig_maxiter: int = 60
     eig_margin: float = 1e-6
     certify_tilt: float = 1e-3
+    central_hv: bool = False
     escape: bool = True
     max_escapes: int = 4
     escape_step: float = 0.05
@@ -200,7 +206,7 @@ class RelaxOptions:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"relax option {k} must be finite and > 0, got {v!r}")
-        for k in ("certify", "escape", "upkeep", "check_family", "eig_decide"):
+        for k in ("certify", "escape", "upkeep", "check_family", "eig_decide", "central_hv"):
             if not isinstance(getattr(self, k), (bool, np.bool_)):
                 raise ValueError(f"relax option {k} must be true or false, got {getattr(self, k)!r}")
 
@@ -546,8 +552,9 @@ class _Relaxation:
 
         def hessp(v):
             self.counts["hv_newton"] += 1
-            self.counts["nfev"] += 2
-            return hessian_vector_fd(obj, u, np.where(free, v, 0.0), self.edge0, warm=warm)
+            self.counts["nfev"] += 2 if o.central_hv else 1
+            return hessian_vector_fd(obj, u, np.where(free, v, 0.0), self.edge0, warm=warm,
+                                     g0=None if o.central_hv else g)
 
         target = max(0.1 * o.gtol, 1e-2 * fd)
         step = truncated_newton_step(hessp, np.where(free, g, 0.0), metric, self.area0, target, self.radius,
@@ -611,7 +618,8 @@ class _Relaxation:
                                             obj.normals)
         # the stress solver's last call was at P (just above): warm starts about P
         op = HessianOperator(H, grad_s, edge=self.edge0,
-                             warm=MidpointWarmStart(obj.stress_solver) if obj.use_stress else None)
+                             warm=MidpointWarmStart(obj.stress_solver) if obj.use_stress else None,
+                             central=self.opt.central_hv)
         mask = np.where(free, 1.0, 0.0)
 
         def apply(V):
