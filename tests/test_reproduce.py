@@ -33,9 +33,10 @@ def test_default_job_is_the_documented_grid_and_budget():
     assert len(list(_configs(s))) == 2          # both sweeps are valid configurations
 
 
-def test_quick_job_is_3x3_with_the_paper_point_on_its_grid():
+def test_quick_job_is_2x3_with_the_paper_point_on_its_grid():
     s = settings(True)
-    assert len(parse_grid(s.r, "r")) == 3 and len(parse_grid(s.gamma, "gamma")) == 3
+    assert len(parse_grid(s.r, "r")) == 2 and len(parse_grid(s.gamma, "gamma")) == 3
+    assert s.warmup
     assert RELAX_POINT["r"] in parse_grid(s.r, "r") and RELAX_POINT["gamma"] in parse_grid(s.gamma, "gamma")
     assert s.max_vertices == 4 * s.vertices - 6 and s.gravity_pi == 0
     list(_configs(s))

@@ -67,6 +67,7 @@ class JobSettings:
     gravity_gamma: str = ""
     paper_point: bool = True     # resolve the three templates at RELAX_POINT (skipped when it is on the grid)
     workers: int = 2             # processes of the sweeps' pool (0: all cores, 1: serial)
+    warmup: bool = True          # compile the relaxer's kernels in a side process during Table 1 (relax.workflows.warmup)
 
     def budget_text(self):
         return (f"{self.vertices} template vertices (coarse level), fine level about 4x, vertex budget "
@@ -76,7 +77,7 @@ class JobSettings:
 def settings(quick, workers=None):
     """The documented size of the quick and the full job (edit here to change a grid or the budget)."""
     if quick:
-        s = JobSettings(table_vertices=2562, r="1,3.16,10", gamma="0.05,0.33,2", vertices=642, max_vertices=2562,
+        s = JobSettings(table_vertices=2562, r="1,10", gamma="0.05,0.33,2", vertices=642, max_vertices=2562,
                         paper_point=False)
     else:
         s = JobSettings(table_vertices=40962, r="1:40:6:log", gamma="0.02:2:6:log", vertices=642, max_vertices=10242,
@@ -260,6 +261,11 @@ def reproduce(out, quick=False, workers=None, job=None):
         return v
 
     prev = _previous_stages(out, s)
+    warm = None
+    if s.warmup:
+        from . import warmup
+
+        warm = warmup.start(warmup.warmup_tasks(s.upsilon, s.gravity_pi, s.max_vertices))
     table_reused = (out / "table1.json").exists()
     log.info("Table 1 at %d vertices", s.table_vertices)
     doc, tables = stage("Table 1", _table_stage, out, s, log)
@@ -268,6 +274,9 @@ def reproduce(out, quick=False, workers=None, job=None):
     stage("sigma^2 renders", _render_stage, out, min(s.table_vertices, 10242))
     label = f"our templates at {s.table_vertices:,} vertices" + (" (quick job)" if quick else "")
     sweeps = {}
+    if warm is not None:
+        w = warmup.finish(warm)
+        log.info("kernel warm-up (side process): %.0f s, %.0f s of it waited for", w["seconds"], w["waited"])
     log.info("relaxed phase diagram %s x %s, budget %d vertices, %d workers", s.r, s.gamma, s.max_vertices, s.workers)
     sweeps["main"] = stage("relaxed diagram sweep", _sweep_stage, out, "sweep", s, 0.0, s.r, s.gamma, tables, label,
                            prev.get("relaxed diagram sweep"))
