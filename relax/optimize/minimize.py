@@ -125,11 +125,14 @@ class RelaxOptions:
         Hessian–vector products of the Newton steps and of the stretching part of the
         certificate by central differences of the gradient (two evaluations each); default
         forward differences from the gradient already known at the point (one evaluation,
-        O(1e-6) relative).
+        O(1e-6) relative).  Against the wall (Π > 0) Newton always uses central products: with
+        forward ones one point of the default job's gravity slice (r 8, Γ 0.05, icosahedron)
+        stalled on its fine level at force density 0.024, every Newton step rejected down to a
+        trust radius of 7e-7 (cause not found; with central products it ends a certified minimum).
     certify_tilt : float
         A stationary point is certified along the base normals when they are within this angle
-        (rad) of the shape's own normals; else the run re-bases first (and Newton polishes on the
-        new base).  The eigenvalues move at first order in the tilt (the energy couples normal
+        (rad) of the shape's own normals, or when no vertex has moved more than 1e-3 edge from the
+        base; else the run re-bases first (and Newton polishes on the new base).  The eigenvalues move at first order in the tilt (the energy couples normal
         and tangential motions): measured on the sphere at 2,562 vertices, r 3.16, Γ 0.05, Υ 4, a
         tilt of 2.6e-3 rad moved a mid-spectrum eigenvalue by 3 %, 2e-4 rad by 0.1 %, λ_min by
         1e-4 (tests/test_stability.py checks the default against a tight re-base).
@@ -550,11 +553,14 @@ class _Relaxation:
         # start its iterations there (fewer sweeps, same results within its tolerance)
         warm = MidpointWarmStart(obj.stress_solver) if obj.use_stress else None
 
+        # forward products by default; central ones against the wall (see RelaxOptions.central_hv)
+        central = o.central_hv or obj.wall
+
         def hessp(v):
             self.counts["hv_newton"] += 1
-            self.counts["nfev"] += 2 if o.central_hv else 1
+            self.counts["nfev"] += 2 if central else 1
             return hessian_vector_fd(obj, u, np.where(free, v, 0.0), self.edge0, warm=warm,
-                                     g0=None if o.central_hv else g)
+                                     g0=None if central else g)
 
         target = max(0.1 * o.gtol, 1e-2 * fd)
         step = truncated_newton_step(hessp, np.where(free, g, 0.0), metric, self.area0, target, self.radius,
@@ -710,7 +716,7 @@ class _Relaxation:
         o = self.opt
         fd = self.gnorm()
         if fd <= o.gtol:
-            if self.normal_tilt() > o.certify_tilt:
+            if float(np.max(np.abs(self.lstate.x))) > 1e-3 * self.edge0 and self.normal_tilt() > o.certify_tilt:
                 self.rebase()   # certify along the shape's own normals; Newton polishes on the new base
                 self.phase = "newton"
                 return
