@@ -377,7 +377,12 @@ def make_template(name, *, cache=None, **kw):
     loaded template is bit-identical to a fresh build.  ``cache=False`` builds afresh and leaves the
     cache alone; ``DROPLET_RELAX_CACHE=off`` does so everywhere.
     """
-    if not isinstance(name, str) or name.lower() not in _BUILDERS:
+    if not isinstance(name, str):
+        # a Template (or anything else) in place of its name: name the type, not a page of arrays
+        raise TemplateError(f"template name must be a string ({', '.join(TEMPLATE_NAMES)}), got a "
+                            f"{type(name).__name__}" + (f" (the {name.name!r} template: pass its name)"
+                                                        if isinstance(getattr(name, 'name', None), str) else ""))
+    if name.lower() not in _BUILDERS:
         raise TemplateError(f"unknown template {name!r}; choose one of {', '.join(TEMPLATE_NAMES)}")
     name = name.lower()
     fn = _BUILDERS[name]

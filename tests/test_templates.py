@@ -305,3 +305,15 @@ def test_geodesic_sphere_counts_and_validity():
         assert np.allclose(np.linalg.norm(v, axis=1), 1.0)
     with pytest.raises(ValueError, match="positive integer"):
         geodesic_sphere(0)
+
+
+def test_a_template_in_place_of_its_name_gets_a_short_clear_error():
+    from shapes.templates import TemplateError, make_template
+
+    t = make_template("sphere", n_vertices=642)
+    with pytest.raises(TemplateError) as info:
+        make_template(t, n_vertices=642)
+    msg = str(info.value)
+    assert "must be a string" in msg and "'sphere' template: pass its name" in msg and len(msg) < 200
+    with pytest.raises(TemplateError, match="unknown template 'cube'"):
+        make_template("cube")
