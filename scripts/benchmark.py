@@ -39,7 +39,9 @@ one, and the ratio against a baseline measured in the same run:
   warm caches (numba, templates; one untimed run first), median of the repeats.  Baseline: Surface
   Evolver's coarse-to-fine run of the same problem in the same benchmark run: the 642-vertex
   template relaxed (g steps, then hessian_seek to convergence), refined (``r``) and relaxed again
-  up to N vertices, its whole process timed.  Printed: the time ratio ours / Evolver (issue 10's
+  up to N vertices, its whole process timed; ours and Evolver's runs alternate, and the medians of
+  the pairwise ratios are printed beside the ratio of the medians (the machine's speed drifts by
+  tens of per cent over minutes).  Printed: the time ratio ours / Evolver (issue 10's
   targets: <= 0.5 at 2,562, <= 0.25 at 10,242), and the process minus its relaxation
   (summary.json's ``seconds``) with and without the render (targets <= 2 s and <= 1 s).
 - ``startup``: warm ``scripts/relax_shape.py --help`` (target <= 0.3 s), ``python -c "import
@@ -416,8 +418,24 @@ def _process_case(n, repeat):
                 raise RuntimeError("final.png was not written")
             return dt, summ["seconds"], summ
 
+        have_evo = evolver_available()
+        if have_evo:
+            refinements = 0
+            while refined_vertex_count(642, refinements) < n:
+                refinements += 1
+            if refined_vertex_count(642, refinements) != n:
+                raise ValueError(f"{n} vertices is not 642 refined k times")
+            t = make_template("icosahedron", n_vertices=642)
+            v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
         run("warm")                                  # numba and template caches warm, not timed
-        with_png = [run(k) for k in range(reps)]
+        # ours and Evolver alternate, so that each pair sees the same state of the machine (its
+        # speed drifts by tens of per cent over minutes); the pairwise ratios are reported beside
+        # the ratio of the medians
+        with_png, evo = [], []
+        for k in range(reps):
+            with_png.append(run(k))
+            if have_evo:
+                evo.append(run_evolver(v, f, 0.5, 3.0, refinements=refinements))
         no_png = [run(k, render=False) for k in range(reps)]
     whole = [w for w, _, _ in with_png]
     rest = [w - s for w, s, _ in with_png]
@@ -434,16 +452,13 @@ def _process_case(n, repeat):
     notes = [f"process minus relaxation: {statistics.median(rest):.2f} s with the render (target <= 2 s), "
              f"{statistics.median(rest_nr):.2f} s without (target <= 1 s); relaxation itself "
              f"{row['minus_relaxation']['relaxation_s']:.2f} s"]
-    if evolver_available():
-        refinements = 0
-        while refined_vertex_count(642, refinements) < n:
-            refinements += 1
-        if refined_vertex_count(642, refinements) != n:
-            raise ValueError(f"{n} vertices is not 642 refined k times")
-        t = make_template("icosahedron", n_vertices=642)
-        v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
-        evo = [run_evolver(v, f, 0.5, 3.0, refinements=refinements) for _ in range(reps)]
+    if have_evo:
         t_evo = _summary_stats([e["seconds"] for e in evo])
+        paired = [w / e["seconds"] for (w, _, _), e in zip(with_png, evo)]
+        paired_compute = [s_ / e["seconds"] for (_, s_, _), e in zip(with_png, evo)]
+        row["paired"] = {"time_ratio_vs_evolver": statistics.median(paired),
+                         "compute_ratio_vs_evolver": statistics.median(paired_compute),
+                         "time_ratios": paired, "compute_ratios": paired_compute}
         target = {2562: 0.5, 10242: 0.25}.get(n)
         ratio = row["ours"]["median_s"] / t_evo["median_s"]
         row.update(baseline=t_evo, ratio=t_evo["median_s"] / row["ours"]["median_s"],
@@ -456,7 +471,9 @@ def _process_case(n, repeat):
         row.update(compute_ratio_vs_evolver=compute, target_compute_ratio=0.25 if n == 10242 else None)
         notes.insert(0, f"time ratio ours / Evolver = {ratio:.2f}" + (f" (target <= {target})" if target else "")
                      + f"; the relaxation alone (certified minimum) / Evolver = {compute:.2f}"
-                     + (" (target <= 0.25)" if n == 10242 else ""))
+                     + (" (target <= 0.25)" if n == 10242 else "")
+                     + f"; medians of the {reps} interleaved pairs: {row['paired']['time_ratio_vs_evolver']:.2f} and "
+                       f"{row['paired']['compute_ratio_vs_evolver']:.2f}")
     else:
         row["baseline_what"] = "Surface Evolver not installed (apt-get install evolver-nox)"
     row["notes"] = notes
