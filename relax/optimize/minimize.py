@@ -132,10 +132,11 @@ class RelaxOptions:
     certify_tilt : float
         A stationary point is certified along the base normals when they are within this angle
         (rad) of the shape's own normals, or when no vertex has moved more than 1e-3 edge from the
-        base; else the run re-bases first (and Newton polishes on the new base).  The eigenvalues move at first order in the tilt (the energy couples normal
-        and tangential motions): measured on the sphere at 2,562 vertices, r 3.16, Γ 0.05, Υ 4, a
-        tilt of 2.6e-3 rad moved a mid-spectrum eigenvalue by 3 %, 2e-4 rad by 0.1 %, λ_min by
-        1e-4 (tests/test_stability.py checks the default against a tight re-base).
+        base; else the run re-bases first (and Newton polishes on the new base).  The
+        eigenvalues move at first order in the tilt (the energy couples normal and tangential
+        motions): measured on the sphere at 2,562 vertices, r 3.16, Γ 0.05, Υ 4, a tilt of
+        2.6e-3 rad moved a mid-spectrum eigenvalue by 3 %, 2e-4 rad by 0.1 %, λ_min by 1e-4
+        (tests/test_stability.py checks the default against a tight re-base).
     escape : bool
         Step off saddles along the negative mode and continue.
     max_escapes : int
@@ -204,8 +205,8 @@ class RelaxOptions:
         if isinstance(self.max_escapes, bool) or not isinstance(self.max_escapes, (int, np.integer)) \
                 or self.max_escapes < 0:
             raise ValueError(f"relax option max_escapes must be an integer >= 0, got {self.max_escapes!r}")
-        for k in ("gtol", "max_step", "rebase", "newton_switch", "newton_radius", "eig_tol", "eig_margin", "certify_tilt",
-                  "escape_step", "upkeep_min_angle", "failure_min_angle", "runaway_area"):
+        for k in ("gtol", "max_step", "rebase", "newton_switch", "newton_radius", "eig_tol", "eig_margin",
+                  "certify_tilt", "escape_step", "upkeep_min_angle", "failure_min_angle", "runaway_area"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"relax option {k} must be finite and > 0, got {v!r}")

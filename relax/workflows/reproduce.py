@@ -67,7 +67,7 @@ class JobSettings:
     gravity_gamma: str = ""
     paper_point: bool = True     # resolve the three templates at RELAX_POINT (skipped when it is on the grid)
     workers: int = 2             # processes of the sweeps' pool (0: all cores, 1: serial)
-    warmup: bool = True          # compile the relaxer's kernels in a side process during Table 1 (relax.workflows.warmup)
+    warmup: bool = True          # compile the relaxer's kernels in a side process during Table 1 (.warmup)
 
     def budget_text(self):
         return (f"{self.vertices} template vertices (coarse level), fine level about 4x, vertex budget "
