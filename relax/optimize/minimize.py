@@ -409,6 +409,11 @@ class _Relaxation:
         c = np.einsum("ij,ij->i", geo.vertex_normals(P, self.faces), self.obj.normals)
         return float(np.arccos(np.clip(c.min(), -1.0, 1.0)))
 
+    def _needs_rebase(self):
+        """The base normals are too far from the shape's own to certify along them."""
+        return (float(np.max(np.abs(self.lstate.x))) > 1e-3 * self.edge0
+                and self.normal_tilt() > self.opt.certify_tilt)
+
     def noise(self):
         return energy_noise(self.obj.last_scale)
 
@@ -537,6 +542,9 @@ class _Relaxation:
         gn = self.history[-1]["gnorm"]
         if gn <= o.newton_switch or (f0 - st.f) <= 10.0 * self.noise():
             self.phase = "newton"
+            if self._needs_rebase():
+                self.rebase()    # Newton converges on the shape's own normals: no second polish
+                return
         if float(np.max(np.abs(st.x))) > o.rebase:
             self.rebase()
 
@@ -717,7 +725,7 @@ class _Relaxation:
         o = self.opt
         fd = self.gnorm()
         if fd <= o.gtol:
-            if float(np.max(np.abs(self.lstate.x))) > 1e-3 * self.edge0 and self.normal_tilt() > o.certify_tilt:
+            if self._needs_rebase():
                 self.rebase()   # certify along the shape's own normals; Newton polishes on the new base
                 self.phase = "newton"
                 return
