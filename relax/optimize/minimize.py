@@ -542,9 +542,6 @@ class _Relaxation:
         gn = self.history[-1]["gnorm"]
         if gn <= o.newton_switch or (f0 - st.f) <= 10.0 * self.noise():
             self.phase = "newton"
-            if self._needs_rebase():
-                self.rebase()    # Newton converges on the shape's own normals: no second polish
-                return
         if float(np.max(np.abs(st.x))) > o.rebase:
             self.rebase()
 
@@ -596,6 +593,12 @@ class _Relaxation:
             self._log("newton")
             if fdt > 10.0 * max(fd, o.newton_switch):   # far from the quadratic basin again
                 self.phase = "lbfgs"
+            elif fdt <= o.newton_switch and fdt > o.gtol and self._needs_rebase():
+                # in the quadratic basin (this step took the force density below newton_switch):
+                # finish on the shape's own normals, so Newton converges once, on the base that
+                # is certified, instead of converging, re-basing and polishing again
+                self.rebase()
+                return
             if float(np.max(np.abs(st.x))) > o.rebase:
                 self.rebase()
             return
