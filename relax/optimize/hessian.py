@@ -103,17 +103,26 @@ def hessian_vector_fd(fun, u, v, edge, warm=None, g0=None):
     -------
     (N,) float64
     """
+    return gradient_difference(lambda x: fun(x)[1], u, v, edge, warm=warm, g0=g0)
+
+
+def gradient_difference(grad, u, v, edge, warm=None, g0=None):
+    """The difference quotient of :func:`hessian_vector_fd` for ``grad(u) -> g`` (same arguments).
+
+    One piece for both users: the whole objective's products (:func:`hessian_vector_fd`) and the
+    stretching part of :class:`HessianOperator`.
+    """
     s = _fd_scale(v, edge)
     if s == 0.0:
         return np.zeros_like(v)
     if warm is not None:
         warm.plus()
-    gp = fun(u + s * v)[1]
+    gp = grad(u + s * v)
     if g0 is not None:
         return (gp - g0) / s
     if warm is not None:
         warm.minus()
-    gm = fun(u - s * v)[1]
+    gm = grad(u - s * v)
     return (gp - gm) / (2.0 * s)
 
 
@@ -265,20 +274,11 @@ class HessianOperator:
         V2 = V[:, None] if one else V
         out = np.asarray(self.H @ V2)
         if self.grad_s is not None:
+            zero = np.zeros(V2.shape[0])
             if not self.central and self._g0 is None:
-                self._g0 = np.asarray(self.grad_s(np.zeros(V2.shape[0])), dtype=np.float64)
+                self._g0 = np.asarray(self.grad_s(zero), dtype=np.float64)
             for j in range(V2.shape[1]):
-                v = V2[:, j]
-                s = _fd_scale(v, self.edge)
-                if s > 0:
-                    if self.warm is not None:
-                        self.warm.plus()
-                    gp = self.grad_s(s * v)
-                    if not self.central:
-                        out[:, j] += (gp - self._g0) / s
-                        continue
-                    if self.warm is not None:
-                        self.warm.minus()
-                    out[:, j] += (gp - self.grad_s(-s * v)) / (2.0 * s)
+                out[:, j] += gradient_difference(self.grad_s, zero, V2[:, j], self.edge, warm=self.warm,
+                                                 g0=None if self.central else self._g0)
         self.n_products += V2.shape[1]
         return out[:, 0] if one else out

@@ -44,8 +44,10 @@ def warmup_tasks(upsilon, pi=0.0, max_vertices=2562, core=None):
 
 def start(tasks, env=None):
     """Launch the side process on a list of tasks; returns its handle (or None when it cannot start)."""
+    from .sweep import SINGLE_THREAD_ENV   # the workers' own settings (run_task sets numba's threads)
+
     e = dict(os.environ if env is None else env)
-    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    for k in SINGLE_THREAD_ENV:
         e.setdefault(k, "1")
     try:
         proc = subprocess.Popen([sys.executable, "-m", "relax.workflows.warmup", json.dumps(list(tasks))], env=e,
