@@ -19,8 +19,11 @@ whose triangles inverted) counts as a failed line-search step and is halved.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
+
+from ..options import option, validate
 
 __all__ = ["LBFGSOptions", "LBFGSState", "lbfgs_step", "new_state"]
 
@@ -50,23 +53,19 @@ class LBFGSOptions:
         Largest allowed max-abs displacement of one step (in units of x).
     """
 
-    memory: int = 10
-    gtol: float = 1e-5
-    ftol: float = 1e-12
-    ftol_window: int = 10
-    max_iter: int = 2000
-    max_linesearch: int = 30
-    c1: float = 1e-4
-    max_step: float = 0.05
+    SECTION: ClassVar[str] = "lbfgs"
+
+    memory: int = option(10, "int", low=1)
+    gtol: float = option(1e-5, "float", low=0.0)
+    ftol: float = option(1e-12, "float", low=0.0)
+    ftol_window: int = option(10, "int", low=1)
+    max_iter: int = option(2000, "int", low=1)
+    max_linesearch: int = option(30, "int", low=1)
+    c1: float = option(1e-4, "float", low=0.0)
+    max_step: float = option(0.05, "float", low=0.0)
 
     def __post_init__(self):
-        for k in ("memory", "ftol_window", "max_iter", "max_linesearch"):
-            if int(getattr(self, k)) < 1:
-                raise ValueError(f"L-BFGS option {k} must be a positive integer, got {getattr(self, k)}")
-        for k in ("gtol", "ftol", "c1", "max_step"):
-            v = float(getattr(self, k))
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"L-BFGS option {k} must be finite and >= 0, got {v}")
+        validate(self)
 
 
 @dataclass
