@@ -192,7 +192,7 @@ def test_paper_working_point_runs_to_a_documented_status(templates, name):
 
 def test_right_angle_deviation_finds_the_mixed_area_kink():
     """The stall check's kink detector: a 3-4-5 triangle has a right angle; an equilateral one is 30 deg off."""
-    from relax.optimize.minimize import _right_angle_deviation_deg
+    from relax.optimize.relaxation import _right_angle_deviation_deg
 
     f = np.array([[0, 1, 2]], dtype=np.int64)
     right = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 3.0, 0.0]])

@@ -1,6 +1,6 @@
 """Checkpoints of a relaxation: one ``.npz`` written atomically, read back exactly.
 
-A relaxation state (:meth:`relax.optimize.minimize._Relaxation.state`) is
+A relaxation state (:meth:`relax.optimize.relaxation.Relaxation.state`) is
 ``{"arrays": {name: ndarray}, "meta": {JSON-able}, "stretching": {name: ndarray} or None}``.
 The file holds the arrays as they are (bit for bit), the stretching solver's
 arrays under ``stretch_``, and the metadata with a fingerprint of the run as

@@ -3,7 +3,8 @@
 - :mod:`.lbfgs` — a small serialisable (projected) L-BFGS
 - :mod:`.minimize` — the volume-exact objective, the relax loop and its statuses
 """
-from .minimize import STATUSES, RelaxOptions, RelaxResult, relax_droplet
+from .minimize import STATUSES, RelaxOptions, RelaxResult, WarmStart, relax_droplet, relax_from
 from .objective import DropletObjective, evaluate_terms
 
-__all__ = ["RelaxOptions", "DropletObjective", "RelaxResult", "relax_droplet", "STATUSES", "evaluate_terms"]
+__all__ = ["RelaxOptions", "DropletObjective", "RelaxResult", "WarmStart", "relax_droplet", "relax_from", "STATUSES",
+           "evaluate_terms"]

@@ -310,7 +310,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     if resume:
         if ck.exists():
             state = _load_checkpoint(ck, prep.fingerprint)
-            log.info("resuming %s at iteration %d", out, state["meta"]["nit"])
+            log.info("resuming %s at iteration %d", out, state["meta"].get("control", state["meta"]).get("nit"))
         else:
             log.info("%s already finished; recomputing its summary from scratch is not needed", out)
             return None, json.loads((out / "summary.json").read_text())
