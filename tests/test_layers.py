@@ -2,9 +2,9 @@
 
 Layers (a package may import lower layers only; two packages on the same layer are independent):
 
-    0  relax.mesh, relax.options
+    0  relax.mesh
     1  relax.io, relax.stress, shapes
-    2  relax.energy
+    2  relax.energy, relax.options
     3  relax.optimize, relax.tables
     4  relax.phase
     5  relax.viz
@@ -24,9 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 TOP = ("relax", "shapes")
 
 LAYERS = {
-    "relax.mesh": 0, "relax.options": 0,
+    "relax.mesh": 0,
     "relax.io": 1, "relax.stress": 1, "shapes": 1,
-    "relax.energy": 2,
+    "relax.energy": 2, "relax.options": 2,
     "relax.optimize": 3, "relax.tables": 3,
     "relax.phase": 4,
     "relax.viz": 5,

@@ -9,9 +9,10 @@ import trimesh
 
 from relax.mesh.defects import DefectError
 from relax.mesh import MeshError
+from relax.optimize import RelaxOptions
 from relax.workflows.runner import ConfigError, RunConfig, prepare_run, run_relaxation
 
-BASE = dict(shape="icosahedron", vertices=642, r=0.5, gamma=3.0, max_iter=120,
+BASE = dict(shape="icosahedron", vertices=642, r=0.5, gamma=3.0, relax=RelaxOptions(max_iter=120),
             checkpoint_every=2, snapshot_every=4, render=False)
 
 
@@ -88,13 +89,15 @@ def _cfg(tmp_path, **kw):
 
 
 @pytest.mark.parametrize("field, value, message", [
-    ("r", float("nan"), "r must be a finite number"),
-    ("gamma", float("inf"), "gamma must be a finite number"),
-    ("upsilon", -1.0, "upsilon"),
-    ("pi", -1e-3, "pi"),
-    ("vertices", -642, "vertices must be a positive integer"),
-    ("shape", "cube", "unknown template shape"),
-    ("core", -0.1, "core must be >= 0"),
+    ("r", float("nan"), "run option r must be a number, got nan"),
+    ("gamma", float("inf"), "run option gamma must be a number, got inf"),
+    ("upsilon", -1.0, "run option upsilon must be a number >= 0"),
+    ("pi", -1e-3, "run option pi must be a number >= 0"),
+    ("vertices", -642, "run option vertices must be an integer >= 12"),
+    ("shape", "cube", "run option shape must be one of sphere, icosahedron, platelet"),
+    ("core", -0.1, r"run option core must be a number >= 0 \(R\)"),
+    ("relax", {"max_iter": 0}, "relax option max_iter must be an integer >= 1, got 0"),
+    ("relax", {"maxiter": 5}, "unknown \\[relax\\] option 'maxiter'; valid: max_iter, gtol"),
 ])
 def test_bad_parameters_fail_before_work(tmp_path, field, value, message):
     with pytest.raises(ConfigError, match=message):
@@ -155,3 +158,30 @@ def test_existing_run_is_never_overwritten_and_foreign_checkpoint_refused(tmp_pa
     with pytest.raises(ConfigError, match="different mesh"):
         run_relaxation(other, resume=True, handle_signals=False)
     assert (tmp_path / "x" / "summary.json").read_bytes() == before
+
+
+def test_run_folders_of_the_old_layout_still_resume(tmp_path):
+    """config.json with flat keys and a checkpoint with one counts dict (before 0.3) resume to the same result."""
+    from relax.cli.relax_shape import main
+    from relax.io.checkpoint import load_checkpoint, save_checkpoint
+
+    full = RunConfig(out=str(tmp_path / "full"), **BASE)
+    res_full, _ = run_relaxation(full, handle_signals=False)
+    part = RunConfig(out=str(tmp_path / "old"), **BASE)
+    run_relaxation(part, stop_after=res_full.nit // 2, handle_signals=False)
+    out = tmp_path / "old"
+    rec = json.loads((out / "config.json").read_text())
+    flat = {**rec["run"], "max_iter": rec["relax"]["max_iter"], "tol": rec["relax"]["gtol"],
+            "upkeep": True, "certify": True, "escape": True, "eigenvalues": 8, "fingerprint": rec["fingerprint"]}
+    (out / "config.json").write_text(json.dumps(flat))
+    ck = load_checkpoint(out / "checkpoint.npz", rec["fingerprint"])
+    m = ck["meta"]
+    w, c = m.pop("work"), m.pop("control")
+    m["counts"] = {**w, "last_check": c["last_check"], "newton_failures": c["newton_failures"]}
+    m.update(nit=c["nit"], phase=c["phase"], radius=c["radius"])
+    ck["arrays"].pop("metric_order")
+    save_checkpoint(out / "checkpoint.npz", ck, rec["fingerprint"])
+    assert main(["--resume", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["iterations"] == res_full.nit and s["final"]["E"] == pytest.approx(res_full.fun, rel=1e-12)
+    assert s["config"]["relax"]["max_iter"] == 120

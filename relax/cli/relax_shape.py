@@ -6,7 +6,7 @@ at fixed volume, against the top wall.  Examples (``droplet-relax relax`` takes 
 
     python scripts/relax_shape.py --shape icosahedron --vertices 2562 --r 0.5 --gamma 3 --out runs/ico2sphere
     python scripts/relax_shape.py --mesh drop.vtu --defects drop_defects.csv --r 10 --gamma 0.33 --upsilon 4 --out runs/x
-    python scripts/relax_shape.py --config run.toml            # the same keys as the options, in TOML
+    python scripts/relax_shape.py --config run.toml            # [run] keys at the top, a [relax] table
     python scripts/relax_shape.py --resume runs/ico2sphere     # continue a stopped run
 
 Writes into --out: config.json, checkpoint.npz (while running), snapshots/ and trajectory.pvd,
@@ -20,8 +20,11 @@ import sys
 
 __all__ = ["KEYS", "build_parser", "main"]
 
-KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "max_iter", "tol",
-        "out", "checkpoint_every", "snapshot_every", "eigenvalues")
+#: command-line options of the [run] section, and of the [relax] section (flag dest -> option)
+RUN_KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "out", "checkpoint_every",
+            "snapshot_every")
+RELAX_FLAGS = {"max_iter": "max_iter", "tol": "gtol", "eigenvalues": "eigenvalues"}
+KEYS = RUN_KEYS + tuple(RELAX_FLAGS)
 
 
 def build_parser(prog=None):
@@ -51,7 +54,8 @@ def build_parser(prog=None):
     run.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, help="default 50 iterations")
     run.add_argument("--snapshot-every", dest="snapshot_every", type=int, help="default 100 iterations")
     run.add_argument("--out", help="output folder (must not hold another run)")
-    run.add_argument("--config", help="TOML (or JSON) file with the same keys")
+    run.add_argument("--config", help="TOML (or JSON) file: the [run] keys (the options above) at the top, every "
+                                      "relaxer option in a [relax] table (README: Configuration files)")
     run.add_argument("--resume", metavar="DIR", help="continue the stopped run in DIR")
     run.add_argument("--no-render", action="store_true", help="skip final.png")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -71,35 +75,32 @@ def main(argv=None, prog=None):
     from relax.mesh.defects import DefectError
     from relax.workflows.runner import ConfigError, RunConfig, load_config_file, run_relaxation
 
+    run_given = {k: getattr(args, k) for k in RUN_KEYS if getattr(args, k, None) is not None}
+    relax_given = {RELAX_FLAGS[k]: getattr(args, k) for k in RELAX_FLAGS if getattr(args, k, None) is not None}
+    relax_given.update({k: False for k, flag in (("escape", args.no_escape), ("certify", args.no_certify)) if flag})
     try:
         if args.resume:
             cfg_file = Path(args.resume) / "config.json"
             if not cfg_file.is_file():
                 raise ConfigError(f"nothing to resume in {args.resume}: no config.json")
-            d = json.loads(cfg_file.read_text())
-            d.pop("fingerprint", None)
-            d["out"] = args.resume
-            given = {k: getattr(args, k) for k in KEYS if getattr(args, k, None) is not None and k != "out"}
-            clash = {k: v for k, v in given.items() if d.get(k) != v}
+            saved = RunConfig.from_dict({**json.loads(cfg_file.read_text()), "out": args.resume}, where=str(cfg_file))
+            rec = saved.as_dict()
+            clash = {k: v for k, v in run_given.items() if k != "out" and rec["run"].get(k) != v}
+            clash.update({k: v for k, v in relax_given.items() if rec["relax"].get(k) != v})
             if clash:
                 raise ConfigError(f"--resume continues the saved run; these options differ from it: {clash}")
-            config = RunConfig.from_dict(d)
-            res, summary = run_relaxation(config, resume=True)
+            res, summary = run_relaxation(saved, resume=True)
         else:
             d = load_config_file(args.config) if args.config else {}
-            for k in KEYS:
-                if getattr(args, k, None) is not None:
-                    d[k] = getattr(args, k)
             if args.no_render:
-                d["render"] = False
-            if args.no_escape:
-                d["escape"] = False
-            if args.no_certify:
-                d["certify"] = False
-            missing = [k for k in ("r", "gamma", "out") if k not in d]
+                run_given["render"] = False
+            parts = RunConfig.sections(d, where=args.config or "config")
+            parts["run"].update(run_given)
+            parts["relax"].update(relax_given)
+            missing = [k for k in ("r", "gamma", "out") if k not in parts["run"]]
             if missing:
                 raise ConfigError(f"missing required options: {', '.join('--' + m for m in missing)}")
-            config = RunConfig.from_dict(d)
+            config = RunConfig.from_sections(parts)
             res, summary = run_relaxation(config)
     except (ConfigError, MeshError, DefectError, FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -115,5 +116,6 @@ def main(argv=None, prog=None):
     for sd in summary.get("saddles", []):
         print(f"saddle at iteration {sd['iteration']}: E {sd['energy']:.6f}, lambda {sd['lambda']:.4g} "
               f"(l = {sd['l']}){'' if sd.get('escaped') else ', not escaped'}")
-    print(f"family: {summary['family']['initial']} -> {summary['family']['final']}; outputs in {config.out}")
+    print(f"family: {summary['family']['initial']} -> {summary['family']['final']}; outputs in "
+          f"{args.resume or summary['config']['run']['out']}")
     return 0 if summary["status"] != "interrupted" else 3

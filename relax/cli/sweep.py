@@ -24,8 +24,11 @@ import sys
 
 __all__ = ["KEYS", "build_parser", "main"]
 
-KEYS = ("r", "gamma", "upsilon", "pi", "vertices", "max_vertices", "target", "core", "templates", "max_iter",
-        "workers", "scheduler", "out")
+#: command-line options by section: [sweep], [resolve], [relax] (flag dest -> option)
+SWEEP_KEYS = ("r", "gamma", "upsilon", "pi", "templates", "workers", "scheduler", "out")
+RESOLVE_KEYS = ("vertices", "max_vertices", "target", "core")
+RELAX_KEYS = ("max_iter",)
+KEYS = SWEEP_KEYS + RESOLVE_KEYS + RELAX_KEYS
 
 
 def build_parser(prog=None):
@@ -44,7 +47,8 @@ def build_parser(prog=None):
     p.add_argument("--max-iter", dest="max_iter", type=int, help="relaxer iteration cap per level (default 1000)")
     p.add_argument("--workers", type=int, help="local processes (default: all cores; 1 = serial)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (needs the [cluster] extra)")
-    p.add_argument("--config", help="TOML or JSON file with the same keys")
+    p.add_argument("--config", help="TOML or JSON file: the [sweep] keys (the grid options above) at the top, "
+                                    "[resolve] and [relax] tables (README: Configuration files)")
     p.add_argument("--out", help="output folder")
     p.add_argument("--report-only", action="store_true", help="only redraw the figures and report.md")
     p.add_argument("--table", help="fixed-template energy table (JSON, as table1.py --json writes) for the "
@@ -73,6 +77,19 @@ def tables_from_json(path, error=ValueError):
     return out, f"the table {Path(path).name}"
 
 
+def config_from(doc, args, where="config"):
+    """The SweepConfig of a config document with the command line's flags on top."""
+    from relax.workflows.sweep import SweepConfig, SweepError
+
+    parts = SweepConfig.sections(doc, where)
+    for sec, keys in (("sweep", SWEEP_KEYS), ("resolve", RESOLVE_KEYS), ("relax", RELAX_KEYS)):
+        parts[sec].update({k: getattr(args, k) for k in keys if getattr(args, k, None) is not None})
+    missing = [k for k in ("r", "gamma", "out") if k not in parts["sweep"]]
+    if missing:
+        raise SweepError(f"missing required options: {', '.join('--' + m for m in missing)}")
+    return SweepConfig.from_sections(parts)
+
+
 def _agreement(s):
     a = s["agreement"]
     return (f"lowest certified minimum = fixed winner at {a['agree']} of {a['with_minimum']} points with a minimum "
@@ -86,7 +103,7 @@ def main(argv=None, prog=None):
 
     from relax.workflows.report import write_report
     from relax.workflows.runner import ConfigError, load_config_file
-    from relax.workflows.sweep import SweepConfig, SweepError, run_sweep
+    from relax.workflows.sweep import SweepError, run_sweep
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
     try:
@@ -98,16 +115,7 @@ def main(argv=None, prog=None):
             print(f"{_agreement(s)}; report: {Path(args.out) / 'report.md'}")
             return 0
         d = load_config_file(args.config) if args.config else {}
-        for k in KEYS:
-            if getattr(args, k, None) is not None:
-                d[k] = getattr(args, k)
-        missing = [k for k in ("r", "gamma", "out") if k not in d]
-        if missing:
-            raise SweepError(f"missing required options: {', '.join('--' + m for m in missing)}")
-        unknown = sorted(set(d) - set(KEYS))
-        if unknown:
-            raise SweepError(f"unknown configuration keys: {unknown}")
-        cfg = SweepConfig(**d)
+        cfg = config_from(d, args, where=args.config or "command line")
         tables, label = tables_from_json(args.table, SweepError)
 
         def progress(done, total, row):

@@ -13,7 +13,7 @@ stand in one place, and a config file is read the same way by every workflow:
   keys with the valid ones listed;
 - :func:`to_mapping` gives the plain dict that run folders record.
 
-The package imports nothing from the rest of ``relax`` (layer 0).
+The package imports only :mod:`shapes.names` (the template names and the default core): layer 2.
 
 Examples
 --------
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OptionError", "Spec", "option", "validate", "from_mapping", "to_mapping", "specs", "read_config",
+__all__ = ["OptionError", "Spec", "REQUIRED", "option", "validate", "from_mapping", "to_mapping", "specs", "read_config",
            "split_sections", "describe"]
 
 KINDS = ("int", "float", "bool", "str", "grid", "options")
@@ -98,12 +98,19 @@ class Spec:
         return text + (f" ({self.unit})" if self.unit else "")
 
 
+#: the default of an option that must be given
+REQUIRED = MISSING
+
+
 def option(default, kind, *, low=None, high=None, low_open=False, choices=None, optional=False, unit="",
            factory=None):
-    """A dataclass field with its :class:`Spec` (``factory``: a default made per instance)."""
+    """A dataclass field with its :class:`Spec` (``factory``: a default made per instance;
+    ``default=REQUIRED``: no default)."""
     if kind not in KINDS:
         raise ValueError(f"unknown option kind {kind!r}")
     meta = {"spec": Spec(kind, low, high, low_open, tuple(choices) if choices else None, optional, unit)}
+    if default is REQUIRED and factory is None:
+        return field(metadata=meta)
     if factory is not None:
         return field(default_factory=factory, metadata=meta)
     return field(default=default, metadata=meta)
@@ -119,10 +126,10 @@ def _section(obj_or_cls):
     return getattr(cls, "SECTION", cls.__name__)
 
 
-def _check(name, value, spec, section):
+def _check(name, value, spec, section, error=None):
     """The value, coerced to its kind (int -> float), or an OptionError naming the option."""
     def bad():
-        return OptionError(f"{section} option {name} must be {spec.describe()}, got {value!r}")
+        return (error or OptionError)(f"{section} option {name} must be {spec.describe()}, got {value!r}")
 
     if value is None:
         if spec.optional:
@@ -156,8 +163,14 @@ def _check(name, value, spec, section):
     return v
 
 
-def validate(obj):
+def validate(obj, error=None):
     """Check (and coerce in place: int -> float, numpy scalars -> Python) every declared field.
+
+    Parameters
+    ----------
+    obj : an options dataclass instance
+    error : type, optional
+        The exception class raised (a subclass of :class:`OptionError`; default that).
 
     Raises
     ------
@@ -166,26 +179,27 @@ def validate(obj):
     """
     section = _section(obj)
     for name, spec in specs(type(obj)).items():
-        v = _check(name, getattr(obj, name), spec, section)
+        v = _check(name, getattr(obj, name), spec, section, error)
         object.__setattr__(obj, name, v)
 
 
-def from_mapping(cls, mapping, *, section=None):
+def from_mapping(cls, mapping, *, section=None, error=None):
     """An options object from a mapping of its field names (a config-file table).
 
     Unknown keys are refused with the valid ones listed; a nested options field may be
     given as a mapping of its own keys.
     """
     section = section or _section(cls)
+    error = error or OptionError
     if mapping is None:
         mapping = {}
     if not isinstance(mapping, dict):
-        raise OptionError(f"[{section}] must be a table of options, got {type(mapping).__name__}")
+        raise error(f"[{section}] must be a table of options, got {type(mapping).__name__}")
     known = [f.name for f in fields(cls) if f.init]
     unknown = sorted(set(mapping) - set(known))
     if unknown:
         s = "s" if len(unknown) > 1 else ""
-        raise OptionError(f"unknown [{section}] option{s} {', '.join(map(repr, unknown))}; "
+        raise error(f"unknown [{section}] option{s} {', '.join(map(repr, unknown))}; "
                           f"valid: {', '.join(known)}")
     kw = {}
     for f in fields(cls):
@@ -194,7 +208,7 @@ def from_mapping(cls, mapping, *, section=None):
         v = mapping[f.name]
         sub = f.metadata.get("spec")
         if sub is not None and sub.kind == "options" and isinstance(v, dict):
-            v = from_mapping(_nested_type(cls, f), v)
+            v = from_mapping(_nested_type(cls, f), v, error=error)
         kw[f.name] = v
     return cls(**kw)
 

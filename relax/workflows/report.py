@@ -216,7 +216,10 @@ def summarise(out, tables=None, table_label=None):
     from ..tables.energy_tables import SHAPES, paper_table
 
     out = Path(out)
-    cfg = json.loads((out / "sweep.json").read_text())
+    from .sweep import read_sweep_json
+
+    raw = read_sweep_json(out)
+    cfg = {**raw, **raw["resolve"], "max_iter": raw["relax"]["max_iter"]}   # one flat dict for the report
     rows = read_results(out / "results.csv")
     if tables is None:
         tables, table_label = load_fixed_tables(out)

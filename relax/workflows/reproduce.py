@@ -31,14 +31,19 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
 
+from ..options import REQUIRED, from_mapping, option, split_sections, to_mapping, validate
+from ..options.relaxer import RelaxOptions
+from ..options.resolve import ResolveOptions
+from .sweep import sweep_relax_defaults
 from shapes.names import TEMPLATE_NAMES
 
-__all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings"]
+__all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings", "job_settings", "sweep_config"]
 
 log = logging.getLogger(__name__)
 
@@ -46,43 +51,120 @@ RELAX_POINT = {"r": 10.0, "gamma": 0.33, "upsilon": 4.0, "pi": 0.0}
 REF = Path(__file__).resolve().parents[3] / "shared" / "reference"
 
 
+#: top-level job keys of config files before 0.3 that now live in another section: old key -> (section, key)
+LEGACY_JOB_KEYS = {"vertices": ("resolve", "vertices"), "max_vertices": ("resolve", "max_vertices"),
+                   "target": ("resolve", "target"), "max_iter": ("relax", "max_iter")}
+
+
 @dataclass(frozen=True)
 class JobSettings:
-    """Everything that sets the job's size (grids, resolutions, budget, workers), in one place.
+    """Everything that sets the job's size (grids, resolutions, budget, workers), in one place: the
+    ``[job]`` section, with the ``[resolve]`` and ``[relax]`` options of every sweep it runs.
 
     Grids are ``"a,b,c"`` or ``"start:stop:count[:log]"`` (:func:`relax.workflows.sweep.parse_grid`).
+
+    Parameters
+    ----------
+    table_vertices : int
+        Table 1 and the fixed-template boundaries of our templates.
+    r, gamma : str
+        The relaxed diagram: sizes r = H0 R times tensions Gamma.
+    upsilon : float
+    templates : str
+    gravity_pi : float
+        The gravity slice's Pi (0: none), on ``gravity_r`` x ``gravity_gamma``.
+    paper_point : bool
+        Resolve the three templates at :data:`RELAX_POINT` (skipped when it is on the grid).
+    workers : int
+        Processes of the sweeps' pool (0: all cores, 1: serial).
+    warmup : bool
+        Compile the relaxer's kernels in a side process during Table 1 (:mod:`.warmup`).
+    resolve : ResolveOptions
+        Coarse level, vertex budget and H_edge target of every resolved minimum.
+    relax : RelaxOptions
+        The relaxer's options (default: the sweep's, :func:`relax.workflows.sweep.sweep_relax_defaults`).
     """
 
-    table_vertices: int          # Table 1 and the fixed-template boundaries of our templates
-    r: str                       # the relaxed diagram: sizes r = H0 R ...
-    gamma: str                   # ... times tensions Gamma
-    upsilon: float = 4.0
-    templates: str = "sphere,icosahedron,platelet"
-    vertices: int = 642          # coarse level of every resolved minimum
-    max_vertices: int = 10242    # vertex budget (fine level; the coarse level gets a quarter)
-    target: float = 0.5          # per-edge |H| x edge of a resolved minimum
-    max_iter: int = 1000         # relaxer cap per level (minima took <= 442 in the default job; runaways need room to end named)
-    gravity_pi: float = 0.0      # the gravity slice (0: none)
-    gravity_r: str = ""
-    gravity_gamma: str = ""
-    paper_point: bool = True     # resolve the three templates at RELAX_POINT (skipped when it is on the grid)
-    workers: int = 2             # processes of the sweeps' pool (0: all cores, 1: serial)
-    warmup: bool = True          # compile the relaxer's kernels in a side process during Table 1 (.warmup)
+    SECTION: ClassVar[str] = "job"
+
+    table_vertices: int = option(REQUIRED, "int", low=12)
+    r: str = option(REQUIRED, "str")
+    gamma: str = option(REQUIRED, "str")
+    upsilon: float = option(4.0, "float", low=0.0)
+    templates: str = option("sphere,icosahedron,platelet", "str")
+    gravity_pi: float = option(0.0, "float", low=0.0)
+    gravity_r: str = option("", "str")
+    gravity_gamma: str = option("", "str")
+    paper_point: bool = option(True, "bool")
+    workers: int = option(2, "int", low=0)
+    warmup: bool = option(True, "bool")
+    resolve: ResolveOptions = option(None, "options", factory=ResolveOptions)
+    relax: RelaxOptions = option(None, "options", factory=sweep_relax_defaults)
+
+    def __post_init__(self):
+        for name, cls in (("resolve", ResolveOptions), ("relax", RelaxOptions)):
+            v = getattr(self, name)
+            if isinstance(v, dict):
+                base = to_mapping(sweep_relax_defaults()) if name == "relax" else {}
+                object.__setattr__(self, name, from_mapping(cls, {**base, **v}))
+        validate(self)
+
+    # the budget, as the report quotes it
+    @property
+    def vertices(self):
+        return self.resolve.vertices
+
+    @property
+    def max_vertices(self):
+        return self.resolve.max_vertices
+
+    @property
+    def target(self):
+        return self.resolve.target
 
     def budget_text(self):
         return (f"{self.vertices} template vertices (coarse level), fine level about 4x, vertex budget "
                 f"{self.max_vertices}, |H| x edge <= {self.target:g}")
 
+    def record(self):
+        """The full settings as plain data (job.json)."""
+        return to_mapping(self)
+
 
 def settings(quick, workers=None):
     """The documented size of the quick and the full job (edit here to change a grid or the budget)."""
     if quick:
-        s = JobSettings(table_vertices=2562, r="1,10", gamma="0.05,0.33,2", vertices=642, max_vertices=2562,
-                        paper_point=False)
+        s = JobSettings(table_vertices=2562, r="1,10", gamma="0.05,0.33,2", paper_point=False,
+                        resolve=ResolveOptions(vertices=642, max_vertices=2562))
     else:
-        s = JobSettings(table_vertices=40962, r="1:40:6:log", gamma="0.02:2:6:log", vertices=642, max_vertices=10242,
-                        gravity_pi=1e-3, gravity_r="6,8,10", gravity_gamma="0.05,0.33,1")
+        s = JobSettings(table_vertices=40962, r="1:40:6:log", gamma="0.02:2:6:log",
+                        gravity_pi=1e-3, gravity_r="6,8,10", gravity_gamma="0.05,0.33,1",
+                        resolve=ResolveOptions(vertices=642, max_vertices=10242))
     return s if workers is None else replace(s, workers=workers)
+
+
+def job_settings(doc=None, quick=False, workers=None, where="config"):
+    """The settings of a job: :func:`settings` (quick or full) with a config document's ``[job]``,
+    ``[resolve]`` and ``[relax]`` tables on top (the flat ``vertices, max_vertices, target, max_iter``
+    of older files still work)."""
+    base = to_mapping(settings(quick))
+    parts = split_sections(doc or {}, {"job": JobSettings, "resolve": ResolveOptions, "relax": RelaxOptions}, "job",
+                           legacy=LEGACY_JOB_KEYS, where=where)
+    base.update(parts["job"])
+    base["resolve"].update(parts["resolve"])
+    base["relax"].update(parts["relax"])
+    if workers is not None:
+        base["workers"] = workers
+    return from_mapping(JobSettings, base)
+
+
+def sweep_config(s, out, pi, r, gamma):
+    """The SweepConfig of one of the job's sweeps (its folder ``out``): the job's grid point options,
+    its ``[resolve]`` and ``[relax]`` options."""
+    from .sweep import SweepConfig
+
+    return SweepConfig(out=str(out), r=r, gamma=gamma, upsilon=s.upsilon, pi=pi, templates=s.templates,
+                       resolve=s.resolve, relax=s.relax, workers=s.workers)
 
 
 def _table_stage(out, s, log_):
@@ -174,11 +256,9 @@ def _render_stage(out, vertices):
 def _sweep_stage(out, name, s, pi, r, gamma, tables, table_label, prev_wall=None):
     """One sweep folder of resolved minima, its figures and report (resumes an interrupted one)."""
     from .report import write_report
-    from .sweep import SweepConfig, run_sweep
+    from .sweep import run_sweep
 
-    cfg = SweepConfig(out=str(out / name), r=r, gamma=gamma, upsilon=s.upsilon, pi=pi, templates=s.templates,
-                      vertices=s.vertices,
-                      max_vertices=s.max_vertices, target=s.target, max_iter=s.max_iter, workers=s.workers)
+    cfg = sweep_config(s, out / name, pi, r, gamma)
     t0 = time.perf_counter()
     info = run_sweep(cfg, progress=lambda done, total, row: log.info(
         "%s [%d/%d] r = %.3g, Gamma = %.3g, %s: %s", name, done, total, row["r"], row["gamma"], row["template"],
@@ -252,6 +332,7 @@ def reproduce(out, quick=False, workers=None, job=None):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     s = job or settings(quick, workers)
+    _record_settings(out, s)
     stages = {}
 
     def stage(name, fn, *a):
@@ -265,7 +346,7 @@ def reproduce(out, quick=False, workers=None, job=None):
     if s.warmup:
         from . import warmup
 
-        warm = warmup.start(warmup.warmup_tasks(s.upsilon, s.gravity_pi, s.max_vertices))
+        warm = warmup.start(warmup.warmup_tasks(s.upsilon, s.gravity_pi, s.max_vertices, relax=s.relax))
     table_reused = (out / "table1.json").exists()
     log.info("Table 1 at %d vertices", s.table_vertices)
     doc, tables = stage("Table 1", _table_stage, out, s, log)
@@ -301,7 +382,7 @@ def reproduce(out, quick=False, workers=None, job=None):
     seconds = time.perf_counter() - t0
     stages, seconds, reused = _job_times(out, s, stages, seconds, sweeps, prev, table_reused)
     _write_report(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reused)
-    return {"facts": facts, "seconds": seconds, "stages": stages, "settings": asdict(s),
+    return {"facts": facts, "seconds": seconds, "stages": stages, "settings": s.record(),
             "sweeps": {k: {"statuses": dict(v["summary"]["statuses"]), "agreement": v["summary"]["agreement"],
                            "wall": v["wall"]} for k, v in sweeps.items()},
             "agreement": sweeps["main"]["summary"]["agreement"]["fraction"]}
@@ -310,12 +391,27 @@ def reproduce(out, quick=False, workers=None, job=None):
 _SWEEP_STAGES = {"main": "relaxed diagram sweep", "gravity": "gravity slice sweep", "paper": "paper point"}
 
 
+def _record_settings(out, s):
+    """``settings.json``: the job's full settings (every [job], [resolve] and [relax] option) and the
+    provenance, written when the folder has none (a folder with other settings keeps its own: its
+    sweeps refuse the new ones)."""
+    from ..io.meshio_io import write_json
+    from ..options.provenance import provenance
+
+    path = out / "settings.json"
+    if path.exists():
+        if json.loads(path.read_text()).get("settings") != s.record():
+            log.warning("%s holds other settings; it is kept (the sweeps refuse settings that differ)", path)
+        return
+    write_json(path, {"settings": s.record(), "provenance": provenance()})
+
+
 def _previous_stages(out, s):
     """Stage times saved by an earlier call with the same settings (``job.json``), or {}."""
     path = out / "job.json"
     if path.exists():
         doc = json.loads(path.read_text())
-        if doc.get("settings") == asdict(s):
+        if doc.get("settings") == s.record():
             return doc.get("stages", {})
     return {}
 
@@ -345,7 +441,7 @@ def _job_times(out, s, stages, seconds, sweeps, prev, table_reused):
             reused.append(name)
     from ..io.meshio_io import atomic_write_text
 
-    atomic_write_text(path, json.dumps({"settings": asdict(s), "stages": stages, "seconds": seconds}, indent=2) + "\n",
+    atomic_write_text(path, json.dumps({"settings": s.record(), "stages": stages, "seconds": seconds}, indent=2) + "\n",
                       overwrite=True)
     return stages, seconds, reused
 

@@ -47,13 +47,14 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..energy.total import TERMS, Parameters
 from ..mesh.refine import refine_adaptive, resolution_metric, uniform_refine
 from ..optimize import RelaxOptions, relax_droplet
+from ..options.resolve import ResolveOptions
 
 __all__ = ["ResolveOptions", "ORDERS", "resolved_minimum", "extrapolate", "resnap_sinks", "ROW_KEYS"]
 
@@ -70,51 +71,6 @@ ORDERS = {"sphere-like": 2.0, "icosahedral": 2.0, "platelet": 2.0, "other": 2.0}
 ROW_KEYS = ("status", "lambda_min", "E_relaxed", "E_relaxed_fine", "E_extrapolated", "E_error", "vertices",
             "vertices_fine", "H_edge", "class", "flags", "order", "iterations", "iterations_fine", "seconds",
             "message")
-
-
-@dataclass(frozen=True)
-class ResolveOptions:
-    """Options of :func:`resolved_minimum`.
-
-    Parameters
-    ----------
-    vertices : int
-        Template vertices of the coarse level.
-    max_vertices : int
-        Vertex budget of the fine level (the coarse level gets a quarter).
-    target : float
-        Largest per-edge ``|H| × edge`` of a resolved mesh.
-    core : float
-        Defect core size (R).
-    fine : bool
-        Compute the fine level (the resolution study); off: one level only.
-    refine_passes : int
-        Adaptive refinements (each followed by a relaxation) per level at most.
-    resnap_sinks : bool
-        After each refinement, put every sink on the vertex nearest its nominal direction (module
-        docstring); off: sinks stay on the coarse template's vertices.
-    """
-
-    vertices: int = 642
-    max_vertices: int = 10242
-    target: float = 0.5
-    core: float = 0.04
-    fine: bool = True
-    refine_passes: int = 3
-    resnap_sinks: bool = True
-
-    def __post_init__(self):
-        for k in ("vertices", "max_vertices", "refine_passes"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"resolve option {k} must be a positive integer, got {v!r}")
-        if not (math.isfinite(self.target) and self.target > 0):
-            raise ValueError(f"resolve option target must be > 0, got {self.target!r}")
-        if not (math.isfinite(self.core) and self.core >= 0):
-            raise ValueError(f"resolve option core must be >= 0, got {self.core!r}")
-        if self.fine and self.max_vertices < 4 * self.vertices - 6:
-            raise ValueError(f"max_vertices {self.max_vertices} cannot hold the fine level of a "
-                             f"{self.vertices}-vertex mesh (needs {4 * self.vertices - 6})")
 
 
 def extrapolate(E_coarse, E_fine, h_coarse, h_fine, order):

@@ -24,12 +24,12 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import os
 import signal
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
@@ -40,70 +40,82 @@ from ..energy.total import Parameters
 from ..io.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ..io.meshio_io import atomic_write_text, to_json, write_json, write_pvd, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
+from ..options import REQUIRED, OptionError, from_mapping, option, read_config, split_sections, to_mapping, validate
+from ..options.provenance import provenance
+from shapes.names import DEFAULT_CORE, TEMPLATE_NAMES
 from ..tables.table1 import read_droplet
 
 __all__ = ["RunConfig", "ConfigError", "prepare_run", "run_relaxation", "load_config_file"]
 
 log = logging.getLogger(__name__)
 
-SHAPE_NAMES = ("sphere", "icosahedron", "platelet")
-
-
-class ConfigError(ValueError):
+class ConfigError(OptionError):
     """A run configuration that cannot be run (named field, reason)."""
+
+
+#: top-level keys of run configs before 0.3 that now live in the [relax] section: old key -> new key
+LEGACY_RELAX_KEYS = {"max_iter": "max_iter", "tol": "gtol", "upkeep": "upkeep", "certify": "certify",
+                     "escape": "escape", "eigenvalues": "eigenvalues"}
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Everything that defines a relaxation run.
+    """Everything that defines a relaxation run: the ``[run]`` section and the ``[relax]`` one.
 
-    Lengths in R (the droplet is scaled to R = 1), energies in kappa.
-    Either ``shape`` (a template) or ``mesh`` (a file) is given.
+    Lengths in R (the droplet is scaled to R = 1), energies in kappa.  Either ``shape`` (a
+    template) or ``mesh`` (a file) is given; ``relax`` holds every option of the relaxer
+    (:class:`relax.optimize.RelaxOptions`, its own defaults unless set).
+
+    Parameters
+    ----------
+    out : str
+        The run folder.
+    r, gamma, upsilon, pi : float
+        Material point (SPEC section 1): r = H0 R, Gamma, Upsilon, Pi.
+    shape : {"sphere", "icosahedron", "platelet"} or None
+    vertices : int
+        Template resolution.
+    mesh, defects : str or None
+        A closed mesh file and its defect file instead of a template.
+    core : float
+        Defect core size (R; 0: point charges).
+    checkpoint_every, snapshot_every : int
+        Iterations between checkpoints and between trajectory snapshots.
+    progress_seconds : float
+        Seconds between progress lines (log level INFO).
+    render : bool
+        Write final.png.
+    relax : RelaxOptions
     """
 
-    out: str
-    r: float
-    gamma: float
-    upsilon: float = 0.0
-    pi: float = 0.0
-    shape: str | None = None
-    vertices: int = 2562
-    mesh: str | None = None
-    defects: str | None = None
-    core: float = 0.04
-    max_iter: int = 500
-    tol: float = 1e-6
-    upkeep: bool = True
-    certify: bool = True
-    escape: bool = True
-    eigenvalues: int = 8
-    checkpoint_every: int = 50
-    snapshot_every: int = 100
-    progress_seconds: float = 5.0
-    render: bool = True
+    SECTION: ClassVar[str] = "run"
+
+    out: str = option(REQUIRED, "str")
+    r: float = option(REQUIRED, "float")
+    gamma: float = option(REQUIRED, "float")
+    upsilon: float = option(0.0, "float", low=0.0)
+    pi: float = option(0.0, "float", low=0.0)
+    shape: str | None = option(None, "str", choices=TEMPLATE_NAMES, optional=True)
+    vertices: int = option(2562, "int", low=12)
+    mesh: str | None = option(None, "str", optional=True)
+    defects: str | None = option(None, "str", optional=True)
+    core: float = option(DEFAULT_CORE, "float", low=0.0, unit="R")
+    checkpoint_every: int = option(50, "int", low=1)
+    snapshot_every: int = option(100, "int", low=1)
+    progress_seconds: float = option(5.0, "float", low=0.0)
+    render: bool = option(True, "bool")
+    relax: RelaxOptions = option(None, "options", factory=RelaxOptions)
 
     def __post_init__(self):
         if (self.shape is None) == (self.mesh is None):
             raise ConfigError("give exactly one of shape (a template name) or mesh (a file)")
-        if self.shape is not None and self.shape not in SHAPE_NAMES:
-            raise ConfigError(f"unknown template shape {self.shape!r}; choose one of {SHAPE_NAMES}")
         if self.defects is not None and self.mesh is None:
             raise ConfigError("defects (a file) goes with mesh")
-        for k in ("r", "gamma", "upsilon", "pi", "core", "tol", "progress_seconds"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                raise ConfigError(f"{k} must be a finite number, got {v!r}")
-        for k in ("vertices", "max_iter", "checkpoint_every", "snapshot_every", "eigenvalues"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
-                raise ConfigError(f"{k} must be a positive integer, got {v!r}")
-        if self.core < 0:
-            raise ConfigError(f"core must be >= 0 (units of R), got {self.core}")
-        if self.tol <= 0:
-            raise ConfigError(f"tol must be > 0, got {self.tol}")
-        for k in ("upkeep", "certify", "escape", "render"):
-            if not isinstance(getattr(self, k), bool):
-                raise ConfigError(f"{k} must be true or false, got {getattr(self, k)!r}")
+        validate(self, ConfigError)
+        if isinstance(self.relax, dict):
+            object.__setattr__(self, "relax", _relax_options(self.relax))
+        elif not isinstance(self.relax, RelaxOptions):
+            raise ConfigError(f"run option relax must be RelaxOptions or a table, got {type(self.relax).__name__}")
         try:
             Parameters(self.r, self.gamma, self.upsilon, self.pi)
         except ValueError as exc:
@@ -114,38 +126,60 @@ class RunConfig:
         return Parameters(self.r, self.gamma, self.upsilon, self.pi)
 
     def options(self) -> RelaxOptions:
-        return RelaxOptions(max_iter=self.max_iter, gtol=self.tol, upkeep=self.upkeep, certify=self.certify,
-                            escape=self.escape, eigenvalues=self.eigenvalues)
+        """The relaxer's options (every field, as recorded in config.json)."""
+        return self.relax
 
     def as_dict(self):
-        return asdict(self)
+        """``{"run": {...}, "relax": {...}}``: the record of config.json and summary.json."""
+        d = to_mapping(self)
+        return {"run": {k: v for k, v in d.items() if k != "relax"}, "relax": d["relax"]}
 
     @classmethod
-    def from_dict(cls, d):
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            gone = sorted(set(unknown) & {"ftol", "segment"})
-            hint = (f" ({', '.join(gone)}: removed in 0.2 — the relaxer now ends at a certified minimum, "
-                    f"see README)" if gone else "")
-            raise ConfigError(f"unknown configuration keys: {unknown}{hint}")
-        return cls(**d)
+    def sections(cls, d, where="config"):
+        """A config document sorted into ``{"run": {...}, "relax": {...}}``: ``[run]`` keys at the top
+        level (or in a ``[run]`` table) and a ``[relax]`` table; the top-level relax keys of older
+        files (``max_iter, tol, upkeep, certify, escape, eigenvalues``) still work, any other relax
+        option at the top level gets a one-line error naming ``[relax]``; a config.json of either
+        layout is accepted."""
+        d = {k: v for k, v in d.items() if k not in ("fingerprint", "provenance", "format")}
+        gone = sorted(set(d) & {"ftol", "segment"})
+        if gone:
+            raise ConfigError(f"unknown configuration keys: {gone} ({', '.join(gone)}: removed in 0.2 — the "
+                              f"relaxer now ends at a certified minimum, see README)")
+        legacy = {k: ("relax", v) for k, v in LEGACY_RELAX_KEYS.items()}
+        try:
+            return split_sections(d, {"run": cls, "relax": RelaxOptions}, "run", legacy=legacy, where=where)
+        except OptionError as exc:
+            raise ConfigError(str(exc)) from None
+
+    @classmethod
+    def from_sections(cls, parts):
+        """From :meth:`sections`' tables (unknown keys refused, the valid ones listed)."""
+        try:
+            return from_mapping(cls, {**parts["run"], "relax": parts["relax"]}, error=ConfigError)
+        except ConfigError:
+            raise
+        except OptionError as exc:
+            raise ConfigError(str(exc)) from None
+
+    @classmethod
+    def from_dict(cls, d, where="config"):
+        """From a config document (:meth:`sections`)."""
+        return cls.from_sections(cls.sections(d, where))
+
+def _relax_options(mapping):
+    try:
+        return from_mapping(RelaxOptions, mapping)
+    except OptionError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def load_config_file(path):
     """Read a run configuration (TOML or JSON) into a dict of keys."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    text = path.read_text()
     try:
-        if path.suffix == ".json":
-            return json.loads(text)
-        import tomllib
-
-        return tomllib.loads(text)
-    except Exception as exc:
-        raise ConfigError(f"cannot parse {path}: {exc}") from None
+        return read_config(path)
+    except OptionError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 # ---------------------------------------------------------------------------
@@ -239,6 +273,7 @@ def _summary(prep: Prepared, res, extra=None):
                  "pressure, net force and torque are removed; Hessian eigenvalues in kappa / R^4 (area metric)",
         "source": prep.meta,
         "config": cfg.as_dict(),
+        "provenance": provenance(),
         "status": res.status,
         "message": res.message,
         "success": res.success,
@@ -315,7 +350,8 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             log.info("%s already finished; recomputing its summary from scratch is not needed", out)
             return None, json.loads((out / "summary.json").read_text())
     else:
-        write_json(out / "config.json", {**config.as_dict(), "fingerprint": prep.fingerprint})
+        write_json(out / "config.json", {"format": 2, **config.as_dict(), "fingerprint": prep.fingerprint,
+                                         "provenance": provenance()})
 
     from ..viz.fields import surface_fields
     from ..stress.poisson import solve_stress

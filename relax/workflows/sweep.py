@@ -54,19 +54,23 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import InitVar, dataclass
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
 
 from ..energy.terms import TERMS
 from ..energy.total import Parameters
-from ..io.meshio_io import atomic_write_text, write_vtu
-from shapes.defects import DEFAULT_CORE
+from ..io.meshio_io import atomic_write_text, to_json, write_vtu
+from ..options import REQUIRED, OptionError, from_mapping, option, split_sections, to_mapping, validate
+from ..options.provenance import provenance
+from ..options.relaxer import RelaxOptions
+from ..options.resolve import ResolveOptions
 from shapes.names import TEMPLATE_NAMES
 
 __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", "run_sweep", "read_results",
-           "COLUMNS", "TEMPLATES", "csv_line"]
+           "read_sweep_json", "sweep_relax_defaults", "COLUMNS", "TEMPLATES", "csv_line"]
 
 log = logging.getLogger(__name__)
 
@@ -129,26 +133,73 @@ def parse_grid(spec, name):
     return [float(v) for v in vals]
 
 
+#: the relaxer options a sweep uses unless told otherwise, where they differ from the relaxer's own
+#: defaults, and why (recorded in sweep.json under "overrides")
+SWEEP_RELAX_DEFAULTS = {"max_iter": (1000, "a cap per level: runaways need room to reach their named status "
+                                           "(left_family, unbounded, ...)")}
+
+#: top-level sweep keys of config files before 0.3 that now live in another section: old key -> (section, key)
+LEGACY_KEYS = {"vertices": ("resolve", "vertices"), "max_vertices": ("resolve", "max_vertices"),
+               "target": ("resolve", "target"), "core": ("resolve", "core"), "max_iter": ("relax", "max_iter")}
+
+
+def sweep_relax_defaults():
+    """The relaxer options of a sweep when none are given (:data:`SWEEP_RELAX_DEFAULTS` applied)."""
+    return RelaxOptions(**{k: v for k, (v, _) in SWEEP_RELAX_DEFAULTS.items()})
+
+
 @dataclass(frozen=True)
 class SweepConfig:
-    """Everything that defines a sweep (dimensionless: R = 1, energies in kappa)."""
+    """Everything that defines a sweep (dimensionless: R = 1, energies in kappa): the ``[sweep]`` section,
+    with the resolution study's ``[resolve]`` options and the relaxer's ``[relax]`` ones.
 
-    out: str
-    r: tuple
-    gamma: tuple
-    upsilon: float = 4.0
-    pi: float = 0.0
-    vertices: int = 642       # coarse level (template resolution)
-    max_vertices: int = 10242  # vertex budget of the fine level (the coarse level gets a quarter)
-    target: float = 0.5       # largest per-edge |H| x edge of a resolved minimum
-    core: float = DEFAULT_CORE
-    templates: tuple = TEMPLATE_NAMES
-    max_iter: int = 1000      # relaxer cap per level (L-BFGS iterations + Newton steps): the default job's minima took <= 442,
-    #                           runaways need room to reach their named status (left_family, unbounded, ...)
-    workers: int = 0          # 0: all cores; 1: serial
-    scheduler: str | None = None
+    Parameters
+    ----------
+    out : str
+        The sweep folder.
+    r, gamma : tuple of float
+        The grid (lists, or ``"a,b,c"`` / ``"start:stop:count[:log]"``, :func:`parse_grid`).
+    upsilon, pi : float
+    templates : tuple of str
+    workers : int
+        Local processes (0: all cores; 1: serial).
+    scheduler : str or None
+        A Dask scheduler address (or a ``dask.distributed.Client``).
+    resolve : ResolveOptions
+        Coarse level, vertex budget, H_edge target, core (:mod:`relax.workflows.resolved`).
+    relax : RelaxOptions
+        The relaxer's options at every level (default: :func:`sweep_relax_defaults`).
+    """
 
-    def __post_init__(self):
+    SECTION: ClassVar[str] = "sweep"
+
+    out: str = option(REQUIRED, "str")
+    r: tuple = option(REQUIRED, "grid")
+    gamma: tuple = option(REQUIRED, "grid")
+    upsilon: float = option(4.0, "float", low=0.0)
+    pi: float = option(0.0, "float", low=0.0)
+    templates: tuple = option(TEMPLATE_NAMES, "grid")
+    workers: int = option(0, "int", low=0)
+    scheduler: object = option(None, "grid", optional=True)
+    resolve: ResolveOptions = option(None, "options", factory=ResolveOptions)
+    relax: RelaxOptions = option(None, "options", factory=sweep_relax_defaults)
+    # the flat keywords of the Python API before 0.3 (they set the same [resolve] / [relax] options)
+    vertices: InitVar[int | None] = None
+    max_vertices: InitVar[int | None] = None
+    target: InitVar[float | None] = None
+    core: InitVar[float | None] = None
+    max_iter: InitVar[int | None] = None
+
+    def __post_init__(self, vertices, max_vertices, target, core, max_iter):
+        flat = {"vertices": vertices, "max_vertices": max_vertices, "target": target, "core": core,
+                "max_iter": max_iter}
+        for k, v in flat.items():
+            if v is not None:
+                sec, key = LEGACY_KEYS[k]
+                cur = getattr(self, sec)
+                d = to_mapping(cur) if not isinstance(cur, dict) else dict(cur)
+                d[key] = v
+                object.__setattr__(self, sec, d)
         object.__setattr__(self, "r", tuple(parse_grid(self.r, "r")))
         object.__setattr__(self, "gamma", tuple(parse_grid(self.gamma, "gamma")))
         if any(v <= 0 for v in self.r):
@@ -161,45 +212,104 @@ class SweepConfig:
         if unknown:
             raise SweepError(f"unknown template {unknown[0]!r}; choose from {TEMPLATE_NAMES}")
         object.__setattr__(self, "templates", tpl)
-        for k in ("upsilon", "pi", "core", "target"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                raise SweepError(f"{k} must be a finite number, got {v!r}")
-        if self.upsilon < 0 or self.pi < 0 or self.core < 0 or self.target <= 0:
-            raise SweepError("upsilon, pi and core must be >= 0 and target > 0")
-        for k in ("vertices", "max_vertices", "max_iter"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
-                raise SweepError(f"{k} must be a positive integer, got {v!r}")
-        if self.vertices < 642:
-            raise SweepError(f"vertices must be >= 642 (the coarsest template), got {self.vertices}")
-        if self.max_vertices < 4 * self.vertices - 6:
-            raise SweepError(f"max_vertices {self.max_vertices} cannot hold the fine level of a {self.vertices}-vertex "
-                             f"template (needs >= {4 * self.vertices - 6})")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, (int, np.integer)) or self.workers < 0:
-            raise SweepError(f"workers must be an integer >= 0, got {self.workers!r}")
+        for name, cls in (("resolve", ResolveOptions), ("relax", RelaxOptions)):
+            v = getattr(self, name)
+            if isinstance(v, dict):
+                base = to_mapping(sweep_relax_defaults()) if name == "relax" else {}
+                object.__setattr__(self, name, _options(cls, {**base, **v}))
+            elif not isinstance(v, cls):
+                raise SweepError(f"sweep option {name} must be {cls.__name__} or a table, got {type(v).__name__}")
+        validate(self, SweepError)
+        if self.resolve.vertices < 642:
+            raise SweepError(f"vertices must be >= 642 (the coarsest template), got {self.resolve.vertices}")
+
+    @classmethod
+    def sections(cls, d, where="config"):
+        """A config document sorted into ``{"sweep": {...}, "resolve": {...}, "relax": {...}}``:
+        ``[sweep]`` keys at the top level (or in a ``[sweep]`` table), ``[resolve]`` and ``[relax]``
+        tables; the flat keys of older files (``vertices, max_vertices, target, core, max_iter``)
+        still work."""
+        try:
+            return split_sections(d, {"sweep": cls, "resolve": ResolveOptions, "relax": RelaxOptions}, "sweep",
+                                  legacy=LEGACY_KEYS, where=where)
+        except OptionError as exc:
+            raise SweepError(str(exc)) from None
+
+    @classmethod
+    def from_sections(cls, parts):
+        """From :meth:`sections`' tables (unknown keys refused, the valid ones listed)."""
+        try:
+            return from_mapping(cls, {**parts["sweep"], "resolve": parts["resolve"], "relax": parts["relax"]},
+                                error=SweepError)
+        except SweepError:
+            raise
+        except OptionError as exc:
+            raise SweepError(str(exc)) from None
+
+    @classmethod
+    def from_dict(cls, d, where="config"):
+        """From a config document (:meth:`sections`)."""
+        return cls.from_sections(cls.sections(d, where))
 
     def physics(self):
-        """The keys that must match for a folder's results to be reused."""
-        d = asdict(self)
+        """The keys that must match for a folder's results to be reused (sweep.json)."""
+        d = to_mapping(self)
         for k in ("out", "workers", "scheduler"):
             d.pop(k)
-        d["r"] = list(d["r"])
-        d["gamma"] = list(d["gamma"])
-        d["templates"] = list(d["templates"])
         return d
+
+    def overrides(self):
+        """Where this sweep's relaxer options differ from the relaxer's defaults, and why."""
+        base, mine = to_mapping(RelaxOptions()), to_mapping(self.relax)
+        out = {}
+        for k in sorted(base):
+            if base[k] != mine[k]:
+                why = SWEEP_RELAX_DEFAULTS[k][1] if k in SWEEP_RELAX_DEFAULTS and mine[k] == \
+                    SWEEP_RELAX_DEFAULTS[k][0] else "set by the user"
+                out[f"relax.{k}"] = {"relaxer_default": base[k], "value": mine[k], "why": why}
+        return out
+
+
+def _options(cls, mapping):
+    try:
+        return from_mapping(cls, mapping)
+    except OptionError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def _physics_of_saved(saved):
+    """A sweep.json of either layout as the physics dict of this version (older files: flat keys)."""
+    if "resolve" in saved:
+        return saved
+    d = {k: v for k, v in saved.items() if k not in LEGACY_KEYS}
+    d["resolve"] = to_mapping(ResolveOptions(**{k: saved[k] for k in ("vertices", "max_vertices", "target", "core")
+                                                if k in saved}))
+    relax = to_mapping(sweep_relax_defaults())
+    if "max_iter" in saved:
+        relax["max_iter"] = saved["max_iter"]
+    d["relax"] = relax
+    return d
+
+
+def read_sweep_json(folder):
+    """A sweep folder's ``sweep.json`` as this version's physics dict (either layout): the grid,
+    Upsilon, Pi, templates, and the ``resolve`` and ``relax`` tables."""
+    d = json.loads((Path(folder) / "sweep.json").read_text())
+    d.pop("provenance", None)
+    d.pop("overrides", None)
+    return _physics_of_saved(d)
 
 
 def grid_tasks(cfg: SweepConfig):
     """Tasks in their canonical order: points (r outer, Gamma inner), then templates."""
     tasks = []
     p = 0
+    resolve, relax = to_mapping(cfg.resolve), to_mapping(cfg.relax)
     for r in cfg.r:
         for g in cfg.gamma:
             for t in cfg.templates:
                 tasks.append({"point": p, "r": r, "gamma": g, "template": t, "upsilon": cfg.upsilon,
-                              "pi": cfg.pi, "vertices": cfg.vertices, "max_vertices": cfg.max_vertices,
-                              "target": cfg.target, "core": cfg.core, "max_iter": cfg.max_iter})
+                              "pi": cfg.pi, "resolve": resolve, "relax": relax})
             p += 1
     return tasks
 
@@ -258,29 +368,29 @@ def run_task(task):
     dict
         ``row`` (the CSV row as a dict), ``seconds``, ``vertices``, ``faces``
         and ``fields`` (per-vertex arrays of the last relaxed mesh; None when
-        the task failed), ``message``.
+        the task failed), ``message``, ``record`` (the task's full options and
+        the worker's provenance: code and library versions, thread counts).
     """
     import numba
 
     from ..mesh import geometry as geo
     from ..mesh.base import MeshError
-    from ..optimize.minimize import RelaxOptions
-    from .resolved import ResolveOptions, resolved_minimum
+    from .resolved import resolved_minimum
 
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     t0 = time.perf_counter()
+    record = {k: task[k] for k in ("point", "template", "r", "gamma", "upsilon", "pi", "resolve", "relax")}
+    record["provenance"] = provenance()
     try:
         params = Parameters(task["r"], task["gamma"], task["upsilon"], task["pi"])
-        row = resolved_minimum(task["template"], params,
-                               ResolveOptions(vertices=task["vertices"], max_vertices=task["max_vertices"],
-                                              target=task["target"], core=task["core"]),
-                               RelaxOptions(max_iter=task["max_iter"]))
+        row = resolved_minimum(task["template"], params, from_mapping(ResolveOptions, task["resolve"]),
+                               from_mapping(RelaxOptions, task["relax"]))
     except (MeshError, np.linalg.LinAlgError, FloatingPointError, ArithmeticError, RuntimeError) as exc:
         # a numerical failure of one task is a row (named, deterministic), not a lost sweep
         log.warning("task %s %s failed: %s", task["point"], task["template"], exc)
         return {"row": _failed_row(task, exc), "seconds": time.perf_counter() - t0, "vertices": None,
-                "faces": None, "fields": None, "message": str(exc)}
+                "faces": None, "fields": None, "message": str(exc), "record": record}
     finally:
         numba.set_num_threads(threads)   # a serial sweep runs in the caller's process: leave it as found
     res = row["result"]
@@ -288,7 +398,7 @@ def run_task(task):
     fields = {"H": geo.mean_curvature(res.x, res.faces, areas=A), "K": geo.angle_deficit(res.x, res.faces) / A,
               "area": A}
     return {"row": task_row(task, row), "seconds": time.perf_counter() - t0, "vertices": res.x, "faces": res.faces,
-            "fields": fields, "message": row["message"]}
+            "fields": fields, "message": row["message"], "record": record}
 
 
 def _fmt(v):
@@ -340,7 +450,7 @@ def _prepare_folder(cfg: SweepConfig):
     results = out / "results.csv"
     physics = cfg.physics()
     if meta_path.exists():
-        saved = json.loads(meta_path.read_text())
+        saved = read_sweep_json(out)
         if saved != physics:
             diff = sorted(k for k in set(saved) | set(physics) if saved.get(k) != physics.get(k))
             raise SweepError(f"{out} holds a sweep with different parameters ({', '.join(diff)}); "
@@ -348,8 +458,10 @@ def _prepare_folder(cfg: SweepConfig):
     elif results.exists():
         raise SweepError(f"{results} exists without sweep.json: not a sweep of this tool; left untouched")
     else:
-        atomic_write_text(meta_path, json.dumps(physics, indent=2) + "\n")
+        doc = {**physics, "overrides": cfg.overrides(), "provenance": provenance()}
+        atomic_write_text(meta_path, to_json(doc) + "\n")
     done = set()
+    records = out / "records.jsonl"
     if results.exists():
         text = results.read_text()
         if text and not text.endswith("\n"):
@@ -359,11 +471,27 @@ def _prepare_folder(cfg: SweepConfig):
             log.warning("%s: dropped an incomplete last line left by an interrupted run", results)
         for row in read_results(results):
             done.add(_key(row["point"], row["template"]))
+        _keep_records(records, done)
     else:
         _append(results, csv_line({c: c for c in COLUMNS}))
     if not (out / "timings.csv").exists():
         _append(out / "timings.csv", "point,template,seconds\n")
     return out, done
+
+
+def _keep_records(path, done):
+    """Keep the records of rows that are in results.csv (a killed run may leave one more, or a torn line)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines(keepends=True):
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
+        if line.endswith("\n") and _key(rec["point"], rec["template"]) in done:
+            keep.append(line)
+    atomic_write_text(path, "".join(keep), overwrite=True)
 
 
 def _executor(cfg: SweepConfig):
@@ -461,6 +589,7 @@ def run_sweep(cfg: SweepConfig, progress=None):
                 if r["vertices"] is not None:
                     write_vtu(out / "meshes" / f"{row['template']}_{int(row['point']):04d}.vtu", r["vertices"],
                               r["faces"], r["fields"], overwrite=True)
+                _append(out / "records.jsonl", to_json({**r["record"], "seconds": r["seconds"]}, indent=None) + "\n")
                 _append(out / "results.csv", csv_line(row))
                 _append(out / "timings.csv", f"{row['point']},{row['template']},{r['seconds']:.3f}\n")
                 written += 1

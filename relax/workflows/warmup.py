@@ -29,16 +29,21 @@ __all__ = ["warmup_tasks", "start", "finish"]
 log = logging.getLogger(__name__)
 
 
-def warmup_tasks(upsilon, pi=0.0, max_vertices=2562, core=None):
+def warmup_tasks(upsilon, pi=0.0, max_vertices=2562, core=None, relax=None):
     """Small tasks that walk the sweep's code paths with the job's stretching and gravity: the
     sphere template at 642 vertices (r 1, Γ 2: a quick minimum, so relaxation, refinement,
     the fine level and the certificate all run) and the platelet (r 3.16, Γ 0.33: it needs
     mesh upkeep — flips, splits, collapses — before it leaves its family)."""
+    from ..options import to_mapping
+    from ..options.relaxer import RelaxOptions
+    from ..options.resolve import ResolveOptions
     from shapes.names import DEFAULT_CORE
 
-    base = {"point": -1, "upsilon": float(upsilon), "pi": float(pi), "vertices": 642,
-            "max_vertices": int(min(max_vertices, 2562)), "target": 0.5,
-            "core": float(DEFAULT_CORE if core is None else core), "max_iter": 300}
+    resolve = ResolveOptions(vertices=642, max_vertices=int(min(max_vertices, 2562)), target=0.5,
+                             core=float(DEFAULT_CORE if core is None else core))
+    opts = to_mapping(relax if relax is not None else RelaxOptions())
+    opts["max_iter"] = 300
+    base = {"point": -1, "upsilon": float(upsilon), "pi": float(pi), "resolve": to_mapping(resolve), "relax": opts}
     return [dict(base, template="sphere", r=1.0, gamma=2.0), dict(base, template="platelet", r=3.16, gamma=0.33)]
 
 

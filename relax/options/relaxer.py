@@ -1,0 +1,125 @@
+"""The relaxer's options, :class:`RelaxOptions`: the ``[relax]`` section of every config file.
+
+Declared here, in the options layer, so that every workflow (the relax command, the sweep,
+the main job, the continuation) reads, validates and records them without importing the
+relaxer; :mod:`relax.optimize` re-exports the class.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from . import option, validate
+
+__all__ = ["RelaxOptions"]
+
+
+@dataclass(frozen=True)
+class RelaxOptions:
+    """Options of :func:`relax.optimize.relax_droplet` (lengths in R, energies in κ): the ``[relax]`` section.
+
+    Each field is declared with its kind, range and unit (:func:`relax.options.option`) and
+    checked by the one validator :func:`relax.options.validate`.
+
+    Parameters
+    ----------
+    max_iter : int
+        Cap on L-BFGS iterations plus Newton steps.
+    gtol : float
+        Stationary when the force density (module docstring; κ/R³) is ≤ gtol.
+    memory : int
+        L-BFGS correction pairs.
+    max_step : float
+        Largest vertex displacement of one L-BFGS step (R).
+    rebase : float
+        New base when a displacement exceeds this (R); no energy change.
+    newton_switch : float
+        Force density below which Newton steps take over.
+    newton_max_cg : int
+        Conjugate-gradient iterations (Hessian–vector products) per Newton step.
+    newton_radius : float
+        Initial trust radius, as an RMS displacement (R).
+    certify : bool
+        Compute the stability certificate at stationary points.
+    eigenvalues : int
+        Lowest eigenvalues computed and reported.
+    eig_tol : float
+        Relative residual at which the eigenpairs are converged.
+    eig_decide : bool
+        Stop the eigensolver as soon as the lowest eigenvalue's sign is decided
+        (``|λ_1| > 10 × its residual + eig_margin``); off: every pair to ``eig_tol``.
+    eig_maxiter : int
+        LOBPCG iterations at most.
+    eig_margin : float
+        ``minimum`` needs ``λ_min > eig_margin``, ``saddle`` ``λ_min < −eig_margin`` (κ/R⁴).
+    central_hv : bool
+        Hessian–vector products of the Newton steps and of the stretching part of the
+        certificate by central differences of the gradient (two evaluations each); default
+        forward differences from the gradient already known at the point (one evaluation,
+        O(1e-6) relative).  Against the wall (Π > 0) Newton always uses central products.
+    certify_tilt : float
+        A stationary point is certified along the base normals when they are within this angle
+        (rad) of the shape's own normals, or when no vertex has moved more than 1e-3 edge from the
+        base; else the run re-bases first (and Newton polishes on the new base).  The
+        eigenvalues move at first order in the tilt (the energy couples normal and tangential
+        motions).
+    escape : bool
+        Step off saddles along the negative mode and continue.
+    max_escapes : int
+    escape_step : float
+        Largest vertex displacement of an escape step (R).
+    upkeep : bool
+        Mesh upkeep when triangles degrade (else a degenerate mesh is a ``mesh_failure``).
+    upkeep_min_angle : float
+        Degrees; upkeep runs when the smallest angle falls below this, or a triangle folds.
+    failure_min_angle : float
+        Degrees; a mesh still below this after upkeep is a mesh failure.
+    max_upkeeps : int
+        More upkeeps than this in one run is a mesh failure (the mesh cannot keep up).
+    stall_upkeeps : int
+        Upkeeps allowed when Newton stalls with a triangle at a right angle (the mixed Voronoi
+        area, hence E, has a kink there, and a minimum of normal motion can sit on it); each moves
+        the vertices tangentially off the kink and the run continues.  0: such a run is ``stalled``.
+    runaway_area : float
+        Area ratio A / 4πR² beyond which the run is ``unbounded``.
+    check_family : bool
+        Stop with ``left_family`` when the shape leaves its template family.
+    check_every : int
+        Iterations between checks of shape and mesh (and at every stationary point).
+    smoothing_iterations : int
+        Tangential smoothing passes of an upkeep.
+    """
+
+    SECTION: ClassVar[str] = "relax"
+
+    max_iter: int = option(500, "int", low=1)
+    gtol: float = option(1e-6, "float", low=0.0, low_open=True, unit="kappa/R^3")
+    memory: int = option(12, "int", low=1)
+    max_step: float = option(0.1, "float", low=0.0, low_open=True, unit="R")
+    rebase: float = option(0.2, "float", low=0.0, low_open=True, unit="R")
+    newton_switch: float = option(1e-2, "float", low=0.0, low_open=True, unit="kappa/R^3")
+    newton_max_cg: int = option(100, "int", low=1)
+    newton_radius: float = option(0.05, "float", low=0.0, low_open=True, unit="R")
+    certify: bool = option(True, "bool")
+    eigenvalues: int = option(8, "int", low=1)
+    eig_tol: float = option(1e-4, "float", low=0.0, low_open=True)
+    eig_decide: bool = option(True, "bool")
+    eig_maxiter: int = option(60, "int", low=1)
+    eig_margin: float = option(1e-6, "float", low=0.0, low_open=True, unit="kappa/R^4")
+    certify_tilt: float = option(1e-3, "float", low=0.0, low_open=True, unit="rad")
+    central_hv: bool = option(False, "bool")
+    escape: bool = option(True, "bool")
+    max_escapes: int = option(4, "int", low=0)
+    escape_step: float = option(0.05, "float", low=0.0, low_open=True, unit="R")
+    upkeep: bool = option(True, "bool")
+    upkeep_min_angle: float = option(10.0, "float", low=0.0, low_open=True, high=60.0, unit="deg")
+    failure_min_angle: float = option(1.0, "float", low=0.0, low_open=True, high=60.0, unit="deg")
+    max_upkeeps: int = option(20, "int", low=1)
+    stall_upkeeps: int = option(2, "int", low=0)
+    runaway_area: float = option(3.5, "float", low=1.0, low_open=True)
+    check_family: bool = option(True, "bool")
+    check_every: int = option(20, "int", low=1)
+    smoothing_iterations: int = option(3, "int", low=1)
+
+    def __post_init__(self):
+        validate(self)
