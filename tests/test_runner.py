@@ -185,3 +185,85 @@ def test_run_folders_of_the_old_layout_still_resume(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["iterations"] == res_full.nit and s["final"]["E"] == pytest.approx(res_full.fun, rel=1e-12)
     assert s["config"]["relax"]["max_iter"] == 120
+
+
+def _relax_cmd(out, *extra):
+    import sys
+
+    script = os.path.join(os.path.dirname(__file__), "..", "scripts", "relax_shape.py")
+    return [sys.executable, script, "--shape", "icosahedron", "--vertices", "2562", "--r", "10", "--gamma", "0.33",
+            "--upsilon", "4", "--checkpoint-every", "1", "--out", str(out), "--no-render", "--quiet", *extra]
+
+
+def _without_timings(summary_path):
+    s = json.loads(summary_path.read_text())
+    s.pop("seconds")
+    s["config"]["run"].pop("out")
+    return s
+
+
+def test_kill_9_at_a_random_moment_resumes_bit_for_bit_with_the_default_threads(tmp_path):
+    """Two uninterrupted runs are byte-identical; a run killed with SIGKILL and resumed matches them."""
+    import signal
+    import subprocess
+    import time
+
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS")}
+    runs = {}
+    for name in ("a", "b"):
+        t = time.perf_counter()
+        subprocess.run(_relax_cmd(tmp_path / name), check=True, env=env, capture_output=True)
+        runs[name] = time.perf_counter() - t
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert (a / "final.vtu").read_bytes() == (b / "final.vtu").read_bytes()
+    assert _without_timings(a / "summary.json") == _without_timings(b / "summary.json")
+    rng = np.random.default_rng(20261218)
+    k = tmp_path / "k"
+    proc = subprocess.Popen(_relax_cmd(k), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (k / "checkpoint.npz").exists() and time.time() < deadline:
+        time.sleep(0.01)
+    time.sleep(rng.uniform(0.0, 0.6) * min(runs.values()))
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    if (k / "summary.json").exists():       # it finished before the kill: nothing to test, run a shorter slice
+        pytest.skip("the run finished before the kill")
+    r = subprocess.run(_relax_cmd(k, "--resume", str(k))[:2] + ["--resume", str(k), "--quiet"], env=env,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (k / "final.vtu").read_bytes() == (a / "final.vtu").read_bytes()
+    assert _without_timings(k / "summary.json") == _without_timings(a / "summary.json")
+
+
+def test_a_torn_checkpoint_warns_and_resumes_from_the_previous_one(tmp_path, caplog):
+    import logging
+
+    from relax.cli.relax_shape import main
+
+    full = RunConfig(out=str(tmp_path / "full"), **BASE)
+    res_full, _ = run_relaxation(full, handle_signals=False)
+    part = RunConfig(out=str(tmp_path / "part"), **BASE)
+    run_relaxation(part, stop_after=res_full.nit // 2, handle_signals=False)
+    ck = tmp_path / "part" / "checkpoint.npz"
+    assert (tmp_path / "part" / "checkpoint.prev.npz").exists()
+    data = ck.read_bytes()
+    ck.write_bytes(data[: len(data) // 2])           # the newest checkpoint lost its tail
+    with caplog.at_level(logging.WARNING):
+        assert main(["--resume", str(tmp_path / "part"), "--quiet"]) == 0
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "checkpoint.npz: cannot be read" in warnings[0] and "checkpoint.prev.npz" in warnings[0]
+    s = json.loads((tmp_path / "part" / "summary.json").read_text())
+    assert s["iterations"] == res_full.nit and s["final"]["E"] == res_full.fun
+
+
+def test_no_readable_checkpoint_is_one_error_line_and_exit_2(tmp_path, capsys):
+    from relax.cli.relax_shape import main
+
+    part = RunConfig(out=str(tmp_path / "part"), **BASE)
+    run_relaxation(part, stop_after=6, handle_signals=False)
+    for name in ("checkpoint.npz", "checkpoint.prev.npz"):
+        (tmp_path / "part" / name).write_bytes(b"PK\x03\x04 not a zip archive")
+    assert main(["--resume", str(tmp_path / "part"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no usable checkpoint") and "checkpoint.prev.npz" in err[0]
+    assert "Traceback" not in err[0]

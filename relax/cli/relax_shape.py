@@ -83,7 +83,9 @@ def main(argv=None, prog=None):
             cfg_file = Path(args.resume) / "config.json"
             if not cfg_file.is_file():
                 raise ConfigError(f"nothing to resume in {args.resume}: no config.json")
-            saved = RunConfig.from_dict({**json.loads(cfg_file.read_text()), "out": args.resume}, where=str(cfg_file))
+            doc = json.loads(cfg_file.read_text())
+            (doc["run"] if isinstance(doc.get("run"), dict) else doc)["out"] = args.resume
+            saved = RunConfig.from_dict(doc, where=str(cfg_file))
             rec = saved.as_dict()
             clash = {k: v for k, v in run_given.items() if k != "out" and rec["run"].get(k) != v}
             clash.update({k: v for k, v in relax_given.items() if rec["relax"].get(k) != v})

@@ -22,6 +22,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from shapes.names import TEMPLATE_NAMES
+
 __all__ = ["KEYS", "build_parser", "main"]
 
 #: command-line options by section: [sweep], [resolve], [relax] (flag dest -> option)
@@ -43,7 +45,7 @@ def build_parser(prog=None):
                    help="vertex budget of the fine level; the coarse level gets a quarter (default 10242)")
     p.add_argument("--target", type=float, help="largest per-edge |H| x edge of a resolved minimum (default 0.5)")
     p.add_argument("--core", type=float, help="defect core size in R (default 0.04)")
-    p.add_argument("--templates", help="comma-separated subset of sphere,icosahedron,platelet")
+    p.add_argument("--templates", help=f"comma-separated subset of {','.join(TEMPLATE_NAMES)}")
     p.add_argument("--max-iter", dest="max_iter", type=int, help="relaxer iteration cap per level (default 1000)")
     p.add_argument("--workers", type=int, help="local processes (default: all cores; 1 = serial)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (needs the [cluster] extra)")

@@ -17,6 +17,8 @@ import math
 import sys
 from pathlib import Path
 
+from shapes.names import DEFAULT_CORE
+
 __all__ = ["build_parser", "main", "format_table", "DEFAULT_VERTICES"]
 
 #: the default resolution (``relax.tables.table1.DEFAULT_VERTICES``; a test keeps the two equal, so
@@ -80,7 +82,7 @@ def build_parser(prog=None):
                    help="E_H as 4 sum H A (signed, default) or 4 sum |H| A (the paper's Table 1)")
     p.add_argument("--core", type=float, default=None,
                    help="Gaussian defect core size in units of R (0 = point charges); "
-                        "default 0.04 for templates, the defect file's value for --mesh")
+                        f"default {DEFAULT_CORE} for templates, the defect file's value for --mesh")
     p.add_argument("--phi", type=float, default=None, help="screening flux (default: optimal)")
     p.add_argument("--mesh", type=Path, help="compute one external mesh instead of the templates")
     p.add_argument("--defects", type=Path, help="defect file for --mesh (authors' format or our CSV)")
@@ -123,7 +125,7 @@ def main(argv=None, prog=None):
             else:
                 print(format_table({args.mesh.stem: row}, args.convention, core))
             return 0
-        core = 0.04 if args.core is None else args.core
+        core = DEFAULT_CORE if args.core is None else args.core
         table = compute_table(args.vertices, convention=args.convention, core=core, phi=args.phi,
                               keep=args.vtu is not None)
         if args.vtu is not None:

@@ -91,7 +91,7 @@ class JobSettings:
     r: str = option(REQUIRED, "str")
     gamma: str = option(REQUIRED, "str")
     upsilon: float = option(4.0, "float", low=0.0)
-    templates: str = option("sphere,icosahedron,platelet", "str")
+    templates: str = option(",".join(TEMPLATE_NAMES), "str")
     gravity_pi: float = option(0.0, "float", low=0.0)
     gravity_r: str = option("", "str")
     gravity_gamma: str = option("", "str")

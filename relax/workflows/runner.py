@@ -4,7 +4,9 @@ A run folder holds
 
 - ``config.json``: the run's parameters (written first; a resumed run must match it);
 - ``checkpoint.npz``: the full minimiser state, replaced atomically every
-  ``checkpoint_every`` iterations and when the run is stopped (SIGINT/SIGTERM);
+  ``checkpoint_every`` iterations and when the run is stopped (SIGINT/SIGTERM),
+  the one it replaces kept as ``checkpoint.prev.npz`` (a resume whose newest
+  checkpoint cannot be read warns and starts from that one);
 - ``snapshots/step_NNNNNN.vtu`` and ``trajectory.pvd``: the shape every
   ``snapshot_every`` iterations (ParaView opens the .pvd as a time series);
 - at the end, whatever the status: ``final.vtu`` (point data H, K, sigma,
@@ -37,7 +39,7 @@ import numpy as np
 from ..mesh import geometry as geo
 from ..mesh.defects import Defects
 from ..energy.total import Parameters
-from ..io.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ..io.checkpoint import CheckpointError, load_latest_checkpoint, previous_path, save_checkpoint
 from ..io.meshio_io import atomic_write_text, to_json, write_json, write_pvd, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
 from ..options import REQUIRED, OptionError, from_mapping, option, read_config, split_sections, to_mapping, validate
@@ -241,7 +243,7 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
     ck = out / "checkpoint.npz"
     cfg_path = out / "config.json"
     if resume:
-        if not ck.exists() and not (out / "summary.json").exists():
+        if not ck.exists() and not previous_path(ck).exists() and not (out / "summary.json").exists():
             raise ConfigError(f"nothing to resume in {out}: no checkpoint.npz")
         if cfg_path.exists():
             saved = json.loads(cfg_path.read_text())
@@ -257,8 +259,9 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
 
 # ---------------------------------------------------------------------------
 def _load_checkpoint(path: Path, fingerprint: str):
+    """The newest readable checkpoint of the run (a damaged newest one: a warning and the previous one)."""
     try:
-        return load_checkpoint(path, fingerprint)
+        return load_latest_checkpoint(path, fingerprint)[0]
     except CheckpointError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -343,7 +346,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     ck = out / "checkpoint.npz"
     state = None
     if resume:
-        if ck.exists():
+        if ck.exists() or previous_path(ck).exists():
             state = _load_checkpoint(ck, prep.fingerprint)
             log.info("resuming %s at iteration %d", out, state["meta"].get("control", state["meta"]).get("nit"))
         else:
@@ -417,4 +420,5 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     _write_outputs(prep, res, out, fields_fn)
     if res.status != "interrupted" and ck.exists():
         os.replace(ck, out / "checkpoint.final.npz")
+        previous_path(ck).unlink(missing_ok=True)
     return res, json.loads((out / "summary.json").read_text())
