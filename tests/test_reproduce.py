@@ -56,3 +56,41 @@ def test_quick_job_end_to_end(tmp_path):
     for f in ("sweep/relaxed_phase.png", "sweep/relaxed_gain.png", "sweep/report.md", "table1.md", "job.json"):
         assert (out / f).exists(), f
     assert "Substituting" not in r.stderr
+
+
+def test_job_report_is_the_prose_of_its_saved_analysis(tmp_path):
+    """The main job's analysis round-trips through analysis.json and its report.md is written from it alone."""
+    from dataclasses import asdict
+
+    from test_report import sweep_b
+
+    from relax.tables import paper_table
+    from relax.workflows.job_analysis import JobAnalysis, PaperPoint, SweepRun, load_job_analysis, table1_data
+    from relax.workflows.job_prose import job_markdown
+    from relax.workflows.report import summarise
+    from shapes.names import TEMPLATE_NAMES
+
+    paper = paper_table()
+    ours = {n: dict(paper.row(n), E_H_signed=0.9 * paper.get(n, "E_H"), E_H_paper=paper.get(n, "E_H"))
+            for n in TEMPLATE_NAMES}
+    t1 = table1_data({"vertices": 2562, "ours": ours, "authors": {}}, paper)
+    assert [r["diff_percent"] for r in t1["rows"] if r["term"] == "E_H (signed)"] == pytest.approx([-10.0] * 3)
+    assert t1["eh_gap"] == pytest.approx(0.1 * paper.get("platelet", "E_H"))
+    fixed = {"paper": {"window": [0.02, 1.12], "r_peak": 8.5},
+             "ours_signed": {"window": None, "r_peak": None, "note": "no window"},
+             "ours_paper": {"window": [0.03, 0.1], "r_peak": 24.0},
+             "delta_gamma": {"R_um": [1.0, 10.0], "mN_per_m": [0.87, 0.13], "upsilon": 3.6, "pi": 6.7e-9}}
+    a = summarise(sweep_b(tmp_path))
+    j = JobAnalysis(out="out/quick", quick=True, settings=asdict(settings(True)), seconds=120.0,
+                    stages={"Table 1": 40.0, "relaxed diagram sweep": 60.0}, reused=["Table 1"], table1=t1,
+                    fixed=fixed, sweeps={"main": SweepRun(folder="sweep", wall=60.0, computed=18, analysis=a)},
+                    paper_point=PaperPoint(parameters=dict(RELAX_POINT), sweep="main", point=2, renders=["sphere"]))
+    j.save(tmp_path / "analysis.json")
+    k = load_job_analysis(tmp_path / "analysis.json")
+    assert k.to_dict() == j.to_dict()
+    text = job_markdown(k)
+    assert text == job_markdown(j) and "earlier report" not in text
+    assert "| E_H (signed) | platelet | 112 | 100.800 | -10.0 % | — |" in text
+    assert "**2.0 min** wall time" in text and "| Table 1 | 40 (earlier run) |" in text
+    assert "![relaxed phase diagram](sweep/relaxed_phase.png)" in text
+    assert "| sphere | minimum | -90 | -99.9 → nan | -100 ± 2 | sphere-like | 1 | 0.1 | 642/2562 |" in text

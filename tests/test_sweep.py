@@ -190,5 +190,5 @@ def test_report_figures_log_no_font_substitution(serial, caplog):
 
     with caplog.at_level("DEBUG", logger="matplotlib"):
         s = write_report(serial)
-    assert s["complete"]
+    assert s.complete
     assert not [r.getMessage() for r in caplog.records if "Substitut" in r.getMessage()]

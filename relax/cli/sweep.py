@@ -13,7 +13,7 @@ folder holding a sweep with other parameters is refused.  Every template at ever
 to a certified minimum at two resolutions (--vertices, then one subdivision, adaptively refined up
 to --max-vertices) and extrapolated, or ends in a named status (under_resolved beyond the budget).
 Writes results.csv, timings.csv, meshes/*.vtu, sweep.json, the figures relaxed_phase.png and
-relaxed_gain.png and report.md (--report-only redraws them from results.csv; --table FILE gives
+relaxed_gain.png, analysis.json and report.md (--report-only redraws them from results.csv; --table FILE gives
 the fixed-template table, e.g. a table1.py --json output, else the one saved in the folder or the
 sweep's own coarse templates are used).
 """
@@ -73,10 +73,10 @@ def tables_from_json(path, error=ValueError):
     return out, f"the table {Path(path).name}"
 
 
-def _agreement(s):
-    a = s["agreement"]
-    return (f"lowest certified minimum = fixed winner at {a['agree']} of {a['with_minimum']} points with a minimum "
-            f"({a['none']} without)")
+def _agreement(analysis):
+    a = analysis.agreement
+    return (f"lowest certified minimum = fixed winner at {a.agree} of {a.with_minimum} points with a minimum "
+            f"({a.none} without)")
 
 
 def main(argv=None, prog=None):

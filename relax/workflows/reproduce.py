@@ -19,7 +19,9 @@
 - ``paper_point/``: the three templates resolved at the paper's working point
   (``RELAX_POINT``: r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0) when it is not on
   the grid, and ``relaxed_<template>.png`` renders of those minima;
-- ``report.md``: links every figure and states the conclusions, with the numbers.
+- ``analysis.json``: every number of the report as data (:class:`.job_analysis.JobAnalysis`);
+- ``report.md``: links every figure and states the conclusions, with the numbers, written from
+  ``analysis.json`` alone (:func:`.job_prose.job_markdown`).
 
 All resolutions, grids and the vertex budget are set in one place,
 :func:`settings` (a :class:`JobSettings`).  Every stage reuses what an earlier,
@@ -37,6 +39,9 @@ from pathlib import Path
 import numpy as np
 
 from shapes.names import TEMPLATE_NAMES
+
+from .job_analysis import JobAnalysis, PaperPoint, SweepRun, table1_data, table1_rows
+from .job_prose import job_markdown, table1_markdown
 
 __all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings"]
 
@@ -69,10 +74,6 @@ class JobSettings:
     workers: int = 2             # processes of the sweeps' pool (0: all cores, 1: serial)
     warmup: bool = True          # compile the relaxer's kernels in a side process during Table 1 (.warmup)
 
-    def budget_text(self):
-        return (f"{self.vertices} template vertices (coarse level), fine level about 4x, vertex budget "
-                f"{self.max_vertices}, |H| x edge <= {self.target:g}")
-
 
 def settings(quick, workers=None):
     """The documented size of the quick and the full job (edit here to change a grid or the budget)."""
@@ -103,19 +104,7 @@ def _table_stage(out, s, log_):
         from ..io.meshio_io import write_json
 
         write_json(path, doc)
-    paper = paper_table()
-    lines = [f"| term | shape | paper | ours ({doc['vertices']} vertices) | diff | authors' mesh |",
-             "| --- | --- | --- | --- | --- | --- |"]
-    for shape in TEMPLATE_NAMES:
-        for term, key in (("E_W", "E_W"), ("E_H (signed)", "E_H_signed"), ("E_H (paper, Σ|H|A)", "E_H_paper"),
-                          ("E_C", "E_C"), ("E_S", "E_S"), ("E_G", "E_G")):
-            ref = paper.get(shape, term.split()[0])
-            ours = doc["ours"][shape][key]
-            auth = doc["authors"].get(shape, {}).get(key)
-            fmt = "{:.5f}" if term == "E_S" else "{:.3f}"
-            lines.append(f"| {term} | {shape} | {ref:g} | {fmt.format(ours)} | {100 * (ours - ref) / ref:+.1f} % | "
-                         f"{fmt.format(auth) if auth is not None else '—'} |")
-    (out / "table1.md").write_text("\n".join(lines) + "\n")
+    (out / "table1.md").write_text("\n".join(table1_markdown(table1_rows(doc, paper_table()), doc["vertices"])) + "\n")
     tables = {}
     for conv in ("signed", "paper"):
         data = {n: dict(doc["ours"][n], E_H=doc["ours"][n]["E_H_" + conv]) for n in TEMPLATE_NAMES}
@@ -203,7 +192,7 @@ def _on_grid(job_r, job_gamma, point):
     return None
 
 
-def _render_minima(out, folder, point, summary=None):
+def _render_minima(out, folder, point, analysis=None):
     """``relaxed_<template>.png``: the last relaxed mesh of each template at one point, coloured by H
     (the title names the row's status and class)."""
     import meshio
@@ -220,9 +209,8 @@ def _render_minima(out, folder, point, summary=None):
             m = meshio.read(src)
             H = np.asarray(m.point_data["H"], dtype=float)
             lim = float(np.percentile(np.abs(H), 99)) or 1.0
-            row = next((r for r in (summary or {}).get("rows", [])
-                        if int(r["point"]) == point and r["template"] == name), None)
-            what = f": {row['status']}, {row['class']}, {len(m.points)} v" if row else ", relaxed"
+            o = next((p.outcomes.get(name) for p in (analysis.points if analysis else []) if p.point == point), None)
+            what = f": {o.status}, {o.shape_class}, {len(m.points)} v" if o else ", relaxed"
             render_field(png, m.points, m.cells_dict["triangle"], H, label="H (1/R)", cmap="coolwarm",
                          clim=(-lim, lim), title=f"{name} template{what}", overwrite=True)
             done.append(name)
@@ -286,25 +274,40 @@ def reproduce(out, quick=False, workers=None, job=None):
                                   s.gravity_r, s.gravity_gamma, tables, label, prev.get("gravity slice sweep"))
     on = _on_grid(s.r, s.gamma, RELAX_POINT)
     if on is not None:
-        paper = {"folder": "sweep", "point": on, "summary": sweeps["main"]["summary"]}
+        paper = {"sweep": "main", "point": on}
     elif s.paper_point:
         log.info("the three templates at the paper's point %s", RELAX_POINT)
-        sp = sweeps["paper"] = stage("paper point", _sweep_stage, out, "paper_point", s, RELAX_POINT["pi"],
-                                     str(RELAX_POINT["r"]), str(RELAX_POINT["gamma"]), tables, label,
-                                     prev.get("paper point"))
-        paper = {"folder": "paper_point", "point": 0, "summary": sp["summary"]}
+        sweeps["paper"] = stage("paper point", _sweep_stage, out, "paper_point", s, RELAX_POINT["pi"],
+                                str(RELAX_POINT["r"]), str(RELAX_POINT["gamma"]), tables, label,
+                                prev.get("paper point"))
+        paper = {"sweep": "paper", "point": 0}
     else:
         paper = None
     if paper is not None:
-        paper["renders"] = stage("relaxed renders", _render_minima, out, paper["folder"], paper["point"],
-                                 paper["summary"])
+        sw = sweeps[paper["sweep"]]
+        paper["renders"] = stage("relaxed renders", _render_minima, out, sw["folder"], paper["point"], sw["summary"])
     seconds = time.perf_counter() - t0
     stages, seconds, reused = _job_times(out, s, stages, seconds, sweeps, prev, table_reused)
-    _write_report(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reused)
+    job = _job_analysis(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reused)
+    job.save(out / "analysis.json")
+    (out / "report.md").write_text(job_markdown(job))
     return {"facts": facts, "seconds": seconds, "stages": stages, "settings": asdict(s),
-            "sweeps": {k: {"statuses": dict(v["summary"]["statuses"]), "agreement": v["summary"]["agreement"],
+            "sweeps": {k: {"statuses": dict(v["summary"].statuses), "agreement": asdict(v["summary"].agreement),
                            "wall": v["wall"]} for k, v in sweeps.items()},
-            "agreement": sweeps["main"]["summary"]["agreement"]["fraction"]}
+            "agreement": sweeps["main"]["summary"].agreement.fraction}
+
+
+def _job_analysis(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reused):
+    """The :class:`JobAnalysis` of a finished job from its stages' results."""
+    from ..tables.energy_tables import paper_table
+
+    runs = {k: SweepRun(folder=v["folder"], wall=v["wall"], computed=v["info"]["computed"], analysis=v["summary"])
+            for k, v in sweeps.items()}
+    pp = None if paper is None else PaperPoint(parameters=dict(RELAX_POINT), sweep=paper["sweep"],
+                                               point=paper["point"], renders=list(paper["renders"]))
+    return JobAnalysis(out=str(out), quick=bool(quick), settings=asdict(s), seconds=seconds, stages=dict(stages),
+                       reused=list(reused), table1=table1_data(doc, paper_table()), fixed=facts, sweeps=runs,
+                       paper_point=pp)
 
 
 _SWEEP_STAGES = {"main": "relaxed diagram sweep", "gravity": "gravity slice sweep", "paper": "paper point"}
@@ -348,115 +351,3 @@ def _job_times(out, s, stages, seconds, sweeps, prev, table_reused):
     atomic_write_text(path, json.dumps({"settings": asdict(s), "stages": stages, "seconds": seconds}, indent=2) + "\n",
                       overwrite=True)
     return stages, seconds, reused
-
-
-def _status_counts(summ):
-    return ", ".join(f"{n} `{k}`" for k, n in sorted(summ["statuses"].items(), key=lambda kv: (-kv[1], kv[0])))
-
-
-def _write_report(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reused=()):
-    from .report import agreement_text, answer_paragraph, consistency_text, resolution_text, status_table
-
-    ours = doc["ours"]
-    main = sweeps["main"]["summary"]
-    cfg = main["config"]
-    L = ["# Faceting and flattening of emulsion droplets: reproduction and relaxed phase diagram", "",
-         f"Generated by `python scripts/reproduce_paper.py{' --quick' if quick else ''} --out {out}` in "
-         f"**{seconds / 60:.1f} min** wall time with {s.workers} worker processes for the sweeps"
-         + (f" (the times of {', '.join(reused)} are those of the run that computed their rows; this call reused "
-            "them)" if reused else "") + ". Dimensionless "
-         "units: lengths in R = (3V/4π)^(1/3), energies in κ. Vertex budget of every relaxed minimum: "
-         f"**{s.budget_text()}**.", "",
-         "## 1. Table 1", "", (out / "table1.md").read_text(), ""]
-    if doc["authors"]:
-        a = doc["authors"]["icosahedron"]
-        L.append(f"On the authors' own icosahedron mesh (ico5) the paper convention gives E_W = {a['E_W']:.1f}, "
-                 f"E_H = {a['E_H_paper']:.1f}, E_C = {a['E_C']:.1f}, E_S = {a['E_S']:.4f}, E_G = {a['E_G']:.2f}: "
-                 "Table 1's icosahedron column to the printed digits. Its signed E_H is "
-                 f"{a['E_H_signed']:.2f} (edge formula {a['E_H_edges']:.2f}): Table 1's 55.9 comes from summing |H| "
-                 "over the noisy flat faces.")
-    dEH = max(abs(ours[n]["E_H_signed"] - ours[n]["E_H_paper"]) for n in ours)
-    L.append(f"Our templates ({doc['vertices']} vertices) have exactly flat facets, so both E_H conventions "
-             f"{'agree' if dEH < 1e-6 else 'nearly agree'} on them (largest difference {dEH:.2g}; icosahedron "
-             f"{ours['icosahedron']['E_H_signed']:.2f}); E_S differs from Table 1 because the rounding and the defect "
-             "snapping differ from the authors' (E_S is small and sensitive to both).")
-    L += ["", "![sigma^2 sphere](sigma2_sphere.png) ![sigma^2 icosahedron](sigma2_icosahedron.png) "
-          "![sigma^2 platelet](sigma2_platelet.png)", "", "## 2. Fixed-template phase diagram (Υ = 4)", ""]
-    for name, label in (("paper", "paper's Table 1"), ("ours_signed", "our templates, signed E_H"),
-                        ("ours_paper", "our templates, paper convention")):
-        f = facts[name]
-        if f["window"]:
-            L.append(f"- {label}: faceting window {f['window'][0]:.3g} < Γ < {f['window'][1]:.3g}, smallest faceted "
-                     f"droplet r_peak = 2ΔW/ΔH = {f['r_peak']:.3g} ([figure](phase_{name}.png))")
-        else:
-            L.append(f"- {label}: no faceting window ({f.get('note', '')}) ([figure](phase_{name}.png))")
-    L += ["", "![phase diagram, paper table](phase_paper.png)", "",
-          "![phase diagram, our templates, signed](phase_ours_signed.png)", "",
-          "## 3. Critical sizes and Δγ(R)", "", "![critical sizes](critical_sizes.png)", "",
-          f"With κ = 10³ k_BT, Δρ = 0.25 g/cm³, Y = 4.4 mN/m and 1/H0 = 58 nm (Υ = {facts['delta_gamma']['upsilon']:.2f}, "
-          f"Π = {facts['delta_gamma']['pi']:.2g}): Δγ = " + ", ".join(
-              f"{d:.3g} mN/m at R = {r:g} µm" for r, d in zip(facts["delta_gamma"]["R_um"],
-                                                             facts["delta_gamma"]["mN_per_m"])) + ".", "",
-          "![Delta gamma](delta_gamma.png)", "",
-          f"## 4. The relaxed phase diagram (Υ = {s.upsilon:g}, Π = 0)", "",
-          f"Grid r = {', '.join(f'{x:.3g}' for x in cfg['r'])} × Γ = {', '.join(f'{x:.3g}' for x in cfg['gamma'])} "
-          f"({len(cfg['r'])} × {len(cfg['gamma'])} points, three templates each): every template relaxed to a "
-          "certified local minimum at two resolutions (the second one uniform subdivision finer, both adaptively "
-          "refined where |H| × edge exceeds the target), the energy extrapolated with its error bar; runs that end "
-          f"otherwise keep their status. Sweep wall time {sweeps['main']['wall'] / 60:.1f} min; rows: "
-          f"{_status_counts(main)}. Full report: [sweep/report.md](sweep/report.md).", "",
-          answer_paragraph(main), "", agreement_text(main), "",
-          "![relaxed phase diagram](sweep/relaxed_phase.png)", "",
-          "![relaxed minus fixed](sweep/relaxed_gain.png)", "", consistency_text(main), "",
-          "**Where resolution stops it.** " + resolution_text(main), "", "Rows by status:", ""] + status_table(main)
-    if "gravity" in sweeps:
-        g = sweeps["gravity"]["summary"]
-        gc = g["config"]
-        L += ["", f"## 5. With gravity: Π = {gc['pi']:g}", "",
-              f"Grid r = {', '.join(f'{x:.3g}' for x in gc['r'])} × Γ = {', '.join(f'{x:.3g}' for x in gc['gamma'])}: "
-              "Π r⁴ = " + ", ".join(f"{gc['pi'] * x ** 4:.3g}" for x in gc["r"]) + ", so buoyancy (against the "
-              f"flat wall) is comparable to bending. Wall time {sweeps['gravity']['wall'] / 60:.1f} min; rows: "
-              f"{_status_counts(g)}. Full report: [sweep_gravity/report.md](sweep_gravity/report.md).", "",
-              answer_paragraph(g), "", agreement_text(g), "", "![relaxed phase diagram, gravity]"
-              "(sweep_gravity/relaxed_phase.png)", ""]
-    if paper is not None:
-        pts = [p for p in paper["summary"]["points"] if p["point"] == paper["point"]]
-        L += ["", f"## 6. The paper's working point r = {RELAX_POINT['r']:g}, Γ = {RELAX_POINT['gamma']:g}, "
-              f"Υ = {RELAX_POINT['upsilon']:g}, Π = {RELAX_POINT['pi']:g}", "",
-              "| template | status | E fixed (coarse) | E relaxed coarse → fine | E extrapolated | class | λ_min | "
-              "H_edge | vertices |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for p in pts:
-            for t, o in p["outcomes"].items():
-                ext = f"{o['E']:.5g} ± {o['E_error']:.2g}" if o["status"] == "minimum" else "—"
-                row = next(r for r in paper["summary"]["rows"] if int(r["point"]) == p["point"] and r["template"] == t)
-                L.append(f"| {t} | {o['status']} | {o['E_fixed']:.5g} | {o['E_relaxed']:.5g} → "
-                         f"{float(row['E_relaxed_fine']):.5g} | {ext} | {o['class']} | {o['lambda_min']:.3g} | "
-                         f"{o['H_edge']:.2g} | {o['vertices']}/{o['vertices_fine']} |")
-            L += ["", f"Fixed-template winner: {p['fixed_winner']} (ours), {p['paper_winner']} (paper's Table 1); "
-                  "lowest certified minimum: " + (f"{p['lowest']['shape']} (from the {p['lowest']['template']} "
-                                                  "template)" if p["lowest"] else "none") + ".", ""]
-        L.append(" ".join(f"![{n}](relaxed_{n}.png)" for n in paper.get("renders", [])))
-    L += ["", "## Stage times", "", "| stage | seconds |", "| --- | --- |"]
-    L += [f"| {k} | {v:.0f}{' (earlier run)' if k in reused else ''} |" for k, v in stages.items()]
-    L += ["", "## Conclusions", ""]
-    L.append("- Table 1 is reproduced on the authors' meshes; its E_H row needs the unsigned sum Σ|H|A, which is "
-             "biased by noise on flat faces. With the signed E_H (the one consistent with the energy's gradient) "
-             "the sphere-icosahedron difference ΔE_H shrinks, the faceting window narrows and the smallest faceted "
-             "droplet moves to larger r (section 2).")
-    a = main["agreement"]
-    L.append(f"- Relaxed diagram (section 4): of {a['points']} points, {a['with_minimum']} keep a certified minimum; "
-             f"there the lowest one belongs to the fixed-template winner's family at {a['agree']} "
-             + (f"({100 * a['fraction']:.0f} %)" if a["with_minimum"] else "") + f" and to another family at "
-             f"{a['differ']}; {a['none']} points keep none. With Γ < 2 the bare tension is negative and the energy is "
-             "not bounded below among free shapes (SPEC section 5): these are statements about local minima.")
-    res = main["resolution"]
-    L.append(f"- Resolution: with a budget of {s.max_vertices} vertices a feature at 1/(2H0) spans two edges only up "
-             f"to r ≈ {res['r_uniform']:.3g} on a uniform mesh"
-             + (f"; rows end `under_resolved` from r = {res['r_first_under_resolved']:.3g}"
-                if res["r_first_under_resolved"] is not None else "; no row ended `under_resolved`")
-             + (f"; {len(res['coarse_escapes'])} rows left their family on an unresolved mesh"
-                if res["coarse_escapes"] else "") + ".")
-    L += ["", "## Closing note", "",
-          f"Wall time {seconds / 60:.1f} min on this machine ({s.workers} workers); vertex budget {s.budget_text()}. "
-          + answer_paragraph(main)]
-    (out / "report.md").write_text("\n".join(L) + "\n")
