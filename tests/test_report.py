@@ -210,6 +210,8 @@ def test_analysis_round_trips_through_json(tmp_path):
     assert o.E == -10.0 and math.isinf(o.E_error) and o.lambda_min == 1.0
     assert math.isnan(b.points[0].outcomes["sphere"].E_relaxed_fine)
     assert b.timings.cells[0].median == 2.5 and b.agreement.fraction == 1.0
+    with pytest.raises(ValueError, match="schema 99"):
+        RelaxedAnalysis.from_dict(dict(strict, schema=99))
     with pytest.raises(ValueError, match="lacks the column"):
         analyse(a.config, [{"point": 0}])
     with pytest.raises(ValueError, match="lacks max_vertices"):

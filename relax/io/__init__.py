@@ -1,4 +1,5 @@
-"""Layer 1: reading and writing meshes and results (:mod:`.meshio_io`), checkpoints (:mod:`.checkpoint`)."""
+"""Layer 1: reading and writing meshes and results (:mod:`.meshio_io`), checkpoints (:mod:`.checkpoint`),
+frozen dataclasses as strict JSON (:mod:`.records`)."""
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .meshio_io import MeshError, atomic_write_text, read_mesh, to_json, write_json, write_pvd, write_vtu
 

@@ -4,6 +4,7 @@
   so ``from relax import phase; phase.boundary_gamma(...)`` works)
 - :mod:`.units` — SI <-> dimensionless
 - :mod:`.fit` — the Delta-gamma(R) prediction and fit
+- :mod:`.relaxed` — a sweep's relaxed phase diagram as data (not imported here: ``relax.phase.relaxed``)
 """
 from .diagram import (
     PAIRS, check_material, energy_coefficients, difference_coefficients, energy, energies,

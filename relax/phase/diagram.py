@@ -527,27 +527,21 @@ def upsilon_all_icosahedral(table: EnergyTable, gamma: float, pi: float) -> floa
 # assembled results
 # ----------------------------------------------------------------------------
 
-def json_safe(obj: Any, keep_infinity: bool = False) -> Any:
-    """Convert numpy containers/scalars to JSON-ready Python; non-finite → None.
-
-    With ``keep_infinity``, ±inf become the strings ``"inf"`` / ``"-inf"`` (``float()`` reads them
-    back) and only nan becomes None.
-    """
+def json_safe(obj: Any) -> Any:
+    """Convert numpy containers/scalars to JSON-ready Python; non-finite → None."""
     if isinstance(obj, dict):
-        return {str(k): json_safe(v, keep_infinity) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [json_safe(v, keep_infinity) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist(), keep_infinity)
+        return json_safe(obj.tolist())
     if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
     if isinstance(obj, (np.integer,)):
         return int(obj)
     if isinstance(obj, (float, np.floating)):
         f = float(obj)
-        if math.isfinite(f):
-            return f
-        return ("inf" if f > 0 else "-inf") if keep_infinity and not math.isnan(f) else None
+        return f if math.isfinite(f) else None
     return obj
 
 

@@ -4,7 +4,7 @@
 :class:`RelaxedAnalysis`: every template's outcome at every point, the fixed-template winner, the
 lowest certified minimum and its family, the agreement of the two, where resolution stops the
 sweep and the error-bar check.  It reads no file, draws nothing and writes no prose.
-:meth:`RelaxedAnalysis.save` / :func:`load_analysis` keep it as JSON (``analysis.json`` beside a
+:meth:`RelaxedAnalysis.save` / :func:`load_analysis` keep it as strict JSON (:mod:`relax.io.records`) (``analysis.json`` beside a
 report); :mod:`relax.viz.diagrams` draws from it and :mod:`relax.workflows.prose` writes from it.
 
 Definitions
@@ -30,19 +30,19 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
 from shapes.names import TEMPLATE_NAMES
 
+from ..io.records import Record, number
 from . import diagram as phase
 
 __all__ = ["CLASS_FAMILY", "RUNAWAY", "Outcome", "Point", "Agreement", "RowRef", "Resolution", "Excess",
            "ErrorBars", "TimingCell", "Timings", "RelaxedAnalysis", "analyse", "load_analysis", "mean_edge_at",
-           "conventions_coincide", "plain"]
+           "conventions_coincide"]
 
 SCHEMA = 1
 #: Family (a template name, or "other") of each shape class of :func:`relax.mesh.descriptors.classify_shape`.
@@ -55,41 +55,15 @@ ROW_KEYS = ("point", "r", "gamma", "template", "status", "class", "E_extrapolate
             "E_relaxed_fine", "E_fixed", "lambda_min", "H_edge", "vertices", "vertices_fine", "flags", "message")
 
 
-def _num(x) -> float:
-    """A float from a results.csv string, a number, or JSON's ``null`` / ``"inf"`` (missing -> nan)."""
-    if x is None:
-        return math.nan
-    try:
-        return float(x)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def _nz(x: float) -> float:
     return x if math.isfinite(x) else 0.0
-
-
-def plain(x):
-    """JSON-ready copy of nested dicts/lists: nan -> null, ±inf -> "inf" / "-inf" (read back by :func:`_num`)."""
-    return phase.json_safe(x, keep_infinity=True)
-
-
-def _build(cls, d: Mapping[str, Any]):
-    """``cls(**d)`` with its float fields read through :func:`_num` (JSON's null / "inf" back to floats)."""
-    kw = {}
-    for f in fields(cls):
-        v = d[f.name]
-        if f.type == "float" or (f.type == "Optional[float]" and v is not None):
-            v = _num(v)
-        kw[f.name] = v
-    return cls(**kw)
 
 
 # ----------------------------------------------------------------------------
 # the records
 # ----------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Outcome:
+class Outcome(Record):
     """How one template's run ended at one grid point (one results.csv row).
 
     ``E`` is the extrapolated energy (nan unless a minimum) with its error bar ``E_error``;
@@ -128,7 +102,7 @@ class Outcome:
 
 
 @dataclass(frozen=True)
-class Point:
+class Point(Record):
     """One grid point: its outcomes (by template, in results.csv order) and what they add up to.
 
     ``minima`` maps each family with a certified minimum to the template whose minimum is that
@@ -162,14 +136,11 @@ class Point:
         """The outcomes whose template turned into a certified minimum of another family."""
         return [o for o in self.outcomes.values() if o.changed_family]
 
-    @classmethod
-    def from_dict(cls, d):
-        d = dict(d, outcomes={k: _build(Outcome, v) for k, v in d["outcomes"].items()})
-        return _build(cls, d)
+    NESTED = {"outcomes": ("dict", Outcome)}
 
 
 @dataclass(frozen=True)
-class Agreement:
+class Agreement(Record):
     """Points where the lowest certified minimum is (``agree``) or is not (``differ``) of the fixed
     winner's family, points without a certified minimum (``none``), and the fractions over the points
     with a minimum (``fraction``, nan when none has one) and over all points (``fraction_all``)."""
@@ -184,7 +155,7 @@ class Agreement:
 
 
 @dataclass(frozen=True)
-class RowRef:
+class RowRef(Record):
     """One row named by its point, template, H_edge at the decision and its largest level's vertices."""
 
     r: float
@@ -195,7 +166,7 @@ class RowRef:
 
 
 @dataclass(frozen=True)
-class Resolution:
+class Resolution(Record):
     """Where resolution stops the sweep, from the vertex budget and from the rows.
 
     A feature at the natural curvature radius 1/(2 H0) has |H| ≈ r (units of 1/R); a mesh resolves
@@ -215,14 +186,11 @@ class Resolution:
     coarse_escapes: list
     r_resolved_max: Optional[float]
 
-    @classmethod
-    def from_dict(cls, d):
-        return _build(cls, dict(d, under_resolved=[_build(RowRef, u) for u in d["under_resolved"]],
-                                coarse_escapes=[_build(RowRef, u) for u in d["coarse_escapes"]]))
+    NESTED = {"under_resolved": ("list", RowRef), "coarse_escapes": ("list", RowRef)}
 
 
 @dataclass(frozen=True)
-class Excess:
+class Excess(Record):
     """A minimum above the template it started from: ``excess`` = E − E_fixed_ref > ``E_error``."""
 
     r: float
@@ -233,7 +201,7 @@ class Excess:
 
 
 @dataclass(frozen=True)
-class ErrorBars:
+class ErrorBars(Record):
     """The error-bar check: relaxation only lowers the energy, so in the continuum limit a minimum lies
     below its template; ``above`` lists the ``minima`` (rows of status minimum) that lie above it by
     more than their error bar.  ``fixed_resolved``: E_fixed_ref is a fixed table's (False: the rows'
@@ -243,13 +211,11 @@ class ErrorBars:
     above: list
     fixed_resolved: bool
 
-    @classmethod
-    def from_dict(cls, d):
-        return _build(cls, dict(d, above=[_build(Excess, b) for b in d["above"]]))
+    NESTED = {"above": ("list", Excess)}
 
 
 @dataclass(frozen=True)
-class TimingCell:
+class TimingCell(Record):
     """Wall seconds of the tasks of one template at one r: median and max over Γ, and their count."""
 
     template: str
@@ -260,20 +226,18 @@ class TimingCell:
 
 
 @dataclass(frozen=True)
-class Timings:
+class Timings(Record):
     """Per-task wall seconds by template and r (``cells``), and all tasks of timings.csv (count, seconds)."""
 
     cells: list
     tasks: int
     seconds: float
 
-    @classmethod
-    def from_dict(cls, d):
-        return _build(cls, dict(d, cells=[_build(TimingCell, c) for c in d["cells"]]))
+    NESTED = {"cells": ("list", TimingCell)}
 
 
 @dataclass(frozen=True)
-class RelaxedAnalysis:
+class RelaxedAnalysis(Record):
     """Everything a sweep's report and figures say, as data (module docstring).
 
     Attributes
@@ -320,6 +284,8 @@ class RelaxedAnalysis:
     timings: Optional[Timings]
     wall_seconds: Optional[float]
     schema: int = SCHEMA
+    NESTED = {"points": ("list", Point), "agreement": ("one", Agreement), "resolution": ("one", Resolution),
+              "error_bars": ("one", ErrorBars), "timings": ("one", Timings)}
 
     @property
     def has_fixed_table(self) -> bool:
@@ -336,39 +302,10 @@ class RelaxedAnalysis:
             return None
         return table_from_mapping(t if which == "paper" else t[convention])
 
-    def to_dict(self) -> dict:
-        """Plain JSON-ready data (nan -> null, ±inf -> "inf" / "-inf")."""
-        return plain(asdict(self))
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=1, ensure_ascii=False)
-
-    @classmethod
-    def from_dict(cls, d) -> "RelaxedAnalysis":
-        """The inverse of :meth:`to_dict`."""
-        if d.get("schema") != SCHEMA:
-            raise ValueError(f"relaxed analysis: schema {d.get('schema')!r}, this version reads {SCHEMA}")
-        return _build(cls, dict(d, points=[Point.from_dict(p) for p in d["points"]],
-                                agreement=_build(Agreement, d["agreement"]),
-                                resolution=Resolution.from_dict(d["resolution"]),
-                                error_bars=ErrorBars.from_dict(d["error_bars"]),
-                                timings=None if d["timings"] is None else Timings.from_dict(d["timings"])))
-
-    def save(self, path) -> Path:
-        """Write :meth:`to_json` to ``path`` atomically (overwriting)."""
-        from ..io.meshio_io import atomic_write_text
-
-        return atomic_write_text(path, self.to_json() + "\n", overwrite=True)
-
 
 def load_analysis(path) -> RelaxedAnalysis:
-    """A :class:`RelaxedAnalysis` from an ``analysis.json``."""
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{p}: cannot read a relaxed analysis ({exc})") from None
-    return RelaxedAnalysis.from_dict(doc)
+    """A :class:`RelaxedAnalysis` from an ``analysis.json`` (:meth:`RelaxedAnalysis.save`)."""
+    return RelaxedAnalysis.load(path)
 
 
 # ----------------------------------------------------------------------------
@@ -432,11 +369,11 @@ def _check_input(config, rows, tables):
 
 def _outcome(row, E_ref) -> Outcome:
     return Outcome(template=row["template"], status=row["status"], shape_class=row["class"],
-                   family=CLASS_FAMILY.get(row["class"], "other"), E=_num(row["E_extrapolated"]),
-                   E_error=_num(row["E_error"]), E_relaxed=_num(row["E_relaxed"]),
-                   E_relaxed_fine=_num(row["E_relaxed_fine"]), E_fixed=_num(row["E_fixed"]), E_fixed_ref=E_ref,
-                   lambda_min=_num(row["lambda_min"]), H_edge=_num(row["H_edge"]), vertices=int(_num(row["vertices"])),
-                   vertices_fine=int(_num(row["vertices_fine"])), flags=row["flags"], message=row["message"])
+                   family=CLASS_FAMILY.get(row["class"], "other"), E=number(row["E_extrapolated"]),
+                   E_error=number(row["E_error"]), E_relaxed=number(row["E_relaxed"]),
+                   E_relaxed_fine=number(row["E_relaxed_fine"]), E_fixed=number(row["E_fixed"]), E_fixed_ref=E_ref,
+                   lambda_min=number(row["lambda_min"]), H_edge=number(row["H_edge"]), vertices=int(number(row["vertices"])),
+                   vertices_fine=int(number(row["vertices_fine"])), flags=row["flags"], message=row["message"])
 
 
 def _point(p, rows, config, tables, paper) -> Point:
@@ -444,12 +381,12 @@ def _point(p, rows, config, tables, paper) -> Point:
     from ..tables.energy_tables import SHAPES
 
     u, pi = config["upsilon"], config["pi"]
-    r, g = _num(rows[0]["r"]), _num(rows[0]["gamma"])
+    r, g = number(rows[0]["r"]), number(rows[0]["gamma"])
     outcomes = {}
     for row in rows:
         t = row["template"]
         ref = (float(phase.energy(tables["signed"], t, np.array([r]), np.array([g]), u, pi)[0])
-               if tables is not None else _num(row["E_fixed"]))
+               if tables is not None else number(row["E_fixed"]))
         outcomes[t] = _outcome(row, ref)
     if tables is not None:
         fixed = SHAPES[int(phase.lowest_shape(tables["signed"], r, g, u, pi))]
@@ -488,14 +425,14 @@ def resolution_limit(config, rows) -> Resolution:
     target = config["target"]
     ur, esc = [], []
     for row in rows:
-        item = RowRef(r=_num(row["r"]), gamma=_num(row["gamma"]), template=row["template"],
-                      H_edge=_num(row["H_edge"]),
-                      vertices=int(max(_num(row["vertices"]), _num(row["vertices_fine"]))))
+        item = RowRef(r=number(row["r"]), gamma=number(row["gamma"]), template=row["template"],
+                      H_edge=number(row["H_edge"]),
+                      vertices=int(max(number(row["vertices"]), number(row["vertices_fine"]))))
         if row["status"] == "under_resolved":
             ur.append(item)
         elif row["status"] in RUNAWAY and item.H_edge > target:
             esc.append(item)
-    mins = [_num(row["r"]) for row in rows if row["status"] == MINIMUM]
+    mins = [number(row["r"]) for row in rows if row["status"] == MINIMUM]
     return Resolution(edge_budget=h, target=target, r_uniform=target / h,
                       half_radius_at=1.0 / (2.0 * max(config["r"])), under_resolved=ur,
                       r_first_under_resolved=min((u.r for u in ur), default=None), coarse_escapes=esc,
@@ -571,7 +508,7 @@ def analyse(config: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], tables
     paper = paper_table()
     by_point = {}
     for row in rows:
-        by_point.setdefault(int(_num(row["point"])), []).append(row)
+        by_point.setdefault(int(number(row["point"])), []).append(row)
     points = [_point(p, by_point[p], config, tables, paper) for p in sorted(by_point)]
     counts = {}
     for row in rows:

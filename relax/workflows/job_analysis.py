@@ -7,14 +7,13 @@ stage times.  :mod:`relax.workflows.job_prose` writes the report from it alone.
 """
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Optional
 
 from shapes.names import TEMPLATE_NAMES
 
-from ..phase.relaxed import RelaxedAnalysis, plain
+from ..io.records import Record
+from ..phase.relaxed import RelaxedAnalysis
 
 __all__ = ["TABLE1_TERMS", "SweepRun", "PaperPoint", "JobAnalysis", "table1_rows", "table1_data", "load_job_analysis"]
 
@@ -58,7 +57,7 @@ def table1_data(doc, paper):
 
 
 @dataclass(frozen=True)
-class SweepRun:
+class SweepRun(Record):
     """One sweep of the job: its folder (relative to the job's), wall time (s), rows computed by this
     call, and its analysis."""
 
@@ -66,15 +65,11 @@ class SweepRun:
     wall: float
     computed: int
     analysis: RelaxedAnalysis
-
-    @classmethod
-    def from_dict(cls, d):
-        return cls(folder=d["folder"], wall=float(d["wall"]), computed=int(d["computed"]),
-                   analysis=RelaxedAnalysis.from_dict(d["analysis"]))
+    NESTED = {"analysis": ("one", RelaxedAnalysis)}
 
 
 @dataclass(frozen=True)
-class PaperPoint:
+class PaperPoint(Record):
     """The paper's working point: ``parameters`` (r, gamma, upsilon, pi), the sweep (a key of
     :attr:`JobAnalysis.sweeps`) and point index that hold it, and the templates rendered there."""
 
@@ -85,7 +80,7 @@ class PaperPoint:
 
 
 @dataclass(frozen=True)
-class JobAnalysis:
+class JobAnalysis(Record):
     """Everything the main job's report.md says, as data.
 
     Attributes
@@ -125,32 +120,9 @@ class JobAnalysis:
     sweeps: dict
     paper_point: Optional[PaperPoint]
     schema: int = SCHEMA
-
-    def to_dict(self):
-        """Plain JSON-ready data (nan -> null)."""
-        return plain(asdict(self))
-
-    @classmethod
-    def from_dict(cls, d):
-        if d.get("schema") != SCHEMA:
-            raise ValueError(f"job analysis: schema {d.get('schema')!r}, this version reads {SCHEMA}")
-        pp = d["paper_point"]
-        return cls(**dict(d, sweeps={k: SweepRun.from_dict(v) for k, v in d["sweeps"].items()},
-                          paper_point=None if pp is None else PaperPoint(**pp)))
-
-    def save(self, path):
-        """Write the analysis as JSON to ``path`` atomically (overwriting)."""
-        from ..io.meshio_io import atomic_write_text
-
-        return atomic_write_text(path, json.dumps(self.to_dict(), indent=1, ensure_ascii=False) + "\n",
-                                 overwrite=True)
+    NESTED = {"sweeps": ("dict", SweepRun), "paper_point": ("one", PaperPoint)}
 
 
 def load_job_analysis(path):
-    """A :class:`JobAnalysis` from the main job's ``analysis.json``."""
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{p}: cannot read a job analysis ({exc})") from None
-    return JobAnalysis.from_dict(doc)
+    """A :class:`JobAnalysis` from the main job's ``analysis.json`` (:meth:`JobAnalysis.save`)."""
+    return JobAnalysis.load(path)

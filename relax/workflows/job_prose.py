@@ -5,9 +5,23 @@ The sweeps' paragraphs and figure list are those of :mod:`relax.workflows.prose`
 """
 from __future__ import annotations
 
-from .prose import agreement_text, answer_paragraph, error_bar_text, figure_lines, resolution_text, status_table
+from .prose import (SWEEP_FIGURES, agreement_text, answer_paragraph, error_bar_text, figure_lines, resolution_text,
+                    status_table)
 
-__all__ = ["job_markdown", "table1_markdown", "budget_text"]
+__all__ = ["JOB_FIGURES", "job_markdown", "table1_markdown", "budget_text", "figure_index"]
+
+#: The job folder's own figures, in the order of the report's list of figures: (file, what it shows).
+#: The sweeps' figures (:data:`relax.workflows.prose.SWEEP_FIGURES`) and the renders at the paper's point follow.
+JOB_FIGURES = (
+    ("sigma2_sphere.png", "σ² on the sphere template (Fig. 2a)"),
+    ("sigma2_icosahedron.png", "σ² on the icosahedron template (Fig. 2b)"),
+    ("sigma2_platelet.png", "σ² on the platelet template (Fig. 2c)"),
+    ("phase_paper.png", "fixed-template phase diagram, paper's Table 1 (Fig. 2d)"),
+    ("phase_ours_signed.png", "fixed-template phase diagram, our templates, signed E_H"),
+    ("phase_ours_paper.png", "fixed-template phase diagram, our templates, paper convention"),
+    ("critical_sizes.png", "critical sizes versus Υ (Fig. 3)"),
+    ("delta_gamma.png", "Δγ(R) for the paper's Y and H0 (Fig. 1f)"),
+)
 
 
 def budget_text(settings):
@@ -26,6 +40,18 @@ def table1_markdown(rows, vertices):
         L.append(f"| {r['term']} | {r['shape']} | {r['paper']:g} | {fmt.format(r['ours'])} | "
                  f"{r['diff_percent']:+.1f} % | {auth} |")
     return L
+
+
+def figure_index(j):
+    """Markdown lines: the list of every figure of the job (:data:`JOB_FIGURES`, each sweep's
+    :data:`relax.workflows.prose.SWEEP_FIGURES`, the renders at the paper's point), linked."""
+    L = ["## Figures", ""] + [f"- [{name}]({name}): {what}" for name, what in JOB_FIGURES]
+    for key, run in j.sweeps.items():
+        L += [f"- [{run.folder}/{name}]({run.folder}/{name}): {alt} ({key} sweep)" for name, alt, _ in SWEEP_FIGURES]
+    if j.paper_point is not None:
+        L += [f"- [relaxed_{n}.png](relaxed_{n}.png): the {n} template relaxed at the paper's point"
+              for n in j.paper_point.renders]
+    return L + [""]
 
 
 def _grid(cfg):
@@ -161,4 +187,4 @@ def _closing(j):
 def job_markdown(j):
     """The main job's whole report.md from its :class:`relax.workflows.job_analysis.JobAnalysis`."""
     return "\n".join(_intro(j) + _fixed_section(j) + _relaxed_section(j) + _paper_point_section(j)
-                     + _closing(j)) + "\n"
+                     + _closing(j) + ["", *figure_index(j)]).rstrip("\n") + "\n"
