@@ -2,7 +2,7 @@
 
 Layers (a package may import lower layers only; two packages on the same layer are independent):
 
-    0  relax.mesh
+    0  relax.mesh, relax.linalg
     1  relax.io, relax.stress, shapes
     2  relax.energy
     3  relax.optimize, relax.tables
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TOP = ("relax", "shapes")
 
 LAYERS = {
-    "relax.mesh": 0,
+    "relax.mesh": 0, "relax.linalg": 0,
     "relax.io": 1, "relax.stress": 1, "shapes": 1,
     "relax.energy": 2,
     "relax.optimize": 3, "relax.tables": 3,

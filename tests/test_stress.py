@@ -16,8 +16,7 @@ from relax.mesh.defects import Defects, snap_to_vertices
 from relax.energy.stretching import stretching_energy, stretching_energy_and_gradient
 from relax.mesh.geometry import angle_deficit, cotan_laplacian, mixed_voronoi_areas
 from relax.mesh import orient_outward, signed_volume
-from relax.stress import (StressError, StressSolver, charge_density, nested_dissection_order,
-                          solve_stress)
+from relax.stress import StressError, StressSolver, charge_density, solve_stress
 from shapes.polyhedra import icosahedron
 
 REF = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "reference")
@@ -113,14 +112,6 @@ def test_icosphere_fivefold_vertices_sit_on_defects():
     assert np.all(val[dv[:12]] == 5)
     pos = d.positions[:12] / np.linalg.norm(d.positions[:12], axis=1)[:, None]
     assert np.allclose(v[dv[:12]], pos, atol=1e-12)
-
-
-def test_nested_dissection_is_a_permutation():
-    v, f = unit_sphere(3)
-    from relax.mesh.topology import Topology
-    e = Topology(f, len(v)).edges
-    p = nested_dissection_order(v, e, leaf=16)
-    assert np.array_equal(np.sort(p), np.arange(len(v)))
 
 
 # ----------------------------------------------------------------------------

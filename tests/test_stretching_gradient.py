@@ -309,7 +309,7 @@ def _pieces_direct(S, x, phi):
     import scipy.sparse as sp
     import scipy.sparse.linalg as spl
 
-    from relax.stress.poisson import GAUSS_CUTOFF, _charge_kernel, _radius
+    from relax.stress.charges import GAUSS_CUTOFF, _charge_kernel, _radius
 
     cot, A, K = S._geometry(x)
     R, _ = _radius(x, S.faces)
@@ -334,7 +334,7 @@ def _pieces_direct(S, x, phi):
 def test_joint_iteration_agrees_with_direct_solves(cores, phi):
     """The four-column kernel against direct solves: the pieces, and p = y0 + phi y1 is the adjoint
     of the shifted sigma (mean shift and pinning included)."""
-    from relax.stress.poisson import _pcg_joint
+    from relax.stress.joint import _pcg_joint
 
     v, f, d, dv, S = _setup("rounded_icosahedron", cores)
     S.energy_and_gradient(v)                        # factor (and initial guesses) at v

@@ -39,85 +39,21 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spl
 
 from ..energy.volume import volume_and_gradient
 from ..mesh import geometry as geo
 from ..mesh.base import unique_edges
-from ..stress.sparse import ldl_solve, sorted_diagonal_first
+from ..linalg.factor import SPDFactor
+from ..linalg.ordering import nested_dissection_order
 
-__all__ = ["BendingMetric", "constraint_basis", "SPDFactor"]
+__all__ = ["BendingMetric", "constraint_basis"]
 
 #: a rotation whose normal part has less than this fraction of the rigid rotation's M-norm is dropped
 ROTATION_CUTOFF = 1e-2
 
 
-class SPDFactor:
-    """Sparse factorisation of a symmetric positive definite matrix on a mesh graph.
-
-    Nested-dissection order of the vertex graph (:func:`relax.stress.nested_dissection_order`)
-    and a SuperLU factorisation without pivoting in that order, ``L D Lᵀ`` (SuperLU's unit lower
-    factor and the diagonal of its upper one).  Solves run the compiled sweep
-    :func:`relax.stress.sparse.ldl_solve` on that factor (blocks of four columns, then single
-    ones), about twice as fast as SuperLU's own solve and free of
-    BLAS threads; should SuperLU ever permute, its own solve is used.
-
-    Parameters
-    ----------
-    A : (n, n) sparse, SPD
-    order : (n,) int64
-        Elimination order.
-    """
-
-    def __init__(self, A, order):
-        self.order = np.asarray(order, np.int64)
-        Ap = sp.csc_matrix(A)[self.order][:, self.order].tocsc()
-        self.lu = spl.splu(Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                           options=dict(SymmetricMode=True, Equil=False))
-        self.n = A.shape[0]
-        self._ldl = None
-        ident = np.arange(self.n)
-        if np.array_equal(self.lu.perm_r, ident) and np.array_equal(self.lu.perm_c, ident):
-            L = self.lu.L
-            if not sorted_diagonal_first(L.indptr, L.indices):
-                L.sort_indices()
-            if sorted_diagonal_first(L.indptr, L.indices):   # unit diagonal first in each column
-                # SuperLU's int32 index arrays, as the stress solver passes them: the same compiled
-                # specialisations of ldl_solve serve both
-                self._ldl = (np.ascontiguousarray(L.indptr, dtype=np.int32),
-                             np.ascontiguousarray(L.indices, dtype=np.int32),
-                             np.ascontiguousarray(L.data, dtype=np.float64),
-                             np.ascontiguousarray(1.0 / self.lu.U.diagonal(), dtype=np.float64))
-
-    def solve_ordered(self, B):
-        """``B <- Aₚ⁻¹ B`` in place for an (n, r) C-contiguous float64 block already in elimination order."""
-        if self._ldl is None:
-            B[...] = self.lu.solve(B)
-            return B
-        Lp, Li, Lx, Dinv = self._ldl
-        r = B.shape[1]
-        j = 0
-        while j + 4 <= r:
-            ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3))
-            j += 4
-        while j < r:
-            ldl_solve(Lp, Li, Lx, Dinv, B, (j,))
-            j += 1
-        return B
-
-    def solve(self, b):
-        """``A⁻¹ b`` for (n,) or (n, r) ``b``."""
-        b = np.asarray(b, dtype=np.float64)
-        B = np.ascontiguousarray(b[self.order].reshape(self.n, -1))
-        self.solve_ordered(B)
-        out = np.empty((self.n, B.shape[1]))
-        out[self.order] = B
-        return out.reshape(b.shape)
-
-
 def _graph_order(vertices, faces, keep=None):
-    from ..stress import nested_dissection_order
-
+    """Nested-dissection order of the vertex graph of ``faces`` (of the ``keep`` vertices only, if given)."""
     edges = unique_edges(faces)[0]
     if keep is None:
         return nested_dissection_order(vertices, edges, leaf=64)

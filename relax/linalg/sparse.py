@@ -1,4 +1,4 @@
-"""Generic sparse kernels of the stress solver: blocks of right-hand sides at once.
+"""Compiled sparse kernels on blocks of right-hand sides: LDL^T sweeps, SpMV, preconditioned CG.
 
 Nothing here knows about meshes or stress: a symmetric matrix ``M`` in CSC form
 (``indptr, indices, data``), a Cholesky-type factor ``L D L^T`` of a nearby matrix

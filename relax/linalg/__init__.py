@@ -1,0 +1,15 @@
+"""Layer 0: generic sparse linear algebra (nothing here knows about meshes or physics).
+
+- :mod:`.sparse` — compiled kernels on blocks of right-hand sides: ``L D L^T`` sweeps
+  (:func:`ldl_solve`), symmetric SpMV (:func:`spmv`), CG preconditioned by a nearby factor
+  (:func:`pcg`)
+- :mod:`.ordering` — :func:`nested_dissection_order`, a geometric fill-reducing order
+- :mod:`.factor` — :class:`SPDFactor`, the ``L D L^T`` factor of an SPD matrix in a given order
+  (SuperLU without pivoting) with compiled solves; :func:`natural_superlu`, :func:`ldl_arrays`
+"""
+from .factor import SPDFactor, ldl_arrays, natural_superlu
+from .ordering import nested_dissection_order
+from .sparse import ldl_solve, pcg, sorted_diagonal_first, spmv
+
+__all__ = ["SPDFactor", "natural_superlu", "ldl_arrays", "nested_dissection_order",
+           "ldl_solve", "spmv", "pcg", "sorted_diagonal_first"]

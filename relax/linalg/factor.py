@@ -1,0 +1,115 @@
+"""Sparse LDL^T factorisations of symmetric positive definite matrices, and their solves.
+
+The factor is SuperLU's (:func:`scipy.sparse.linalg.splu`) of the matrix in a given elimination
+order (e.g. :func:`relax.linalg.ordering.nested_dissection_order`) with no column permutation,
+no row pivoting and no equilibration: for an SPD matrix that is ``L U`` with ``U = D L^T``, so
+SuperLU's unit lower factor ``L`` and the diagonal ``D`` of ``U`` are an ``L D L^T`` factor,
+which the compiled sweep :func:`relax.linalg.sparse.ldl_solve` applies to blocks of columns.
+
+- :func:`natural_superlu`: the SuperLU object of a matrix already in elimination order;
+- :func:`ldl_arrays`: ``(Lp, Li, Lx, Dinv)`` of that factor for the compiled kernels;
+- :class:`SPDFactor`: both for a matrix and an order, with solves of (n,) or (n, r) blocks.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+from .sparse import ldl_solve, sorted_diagonal_first
+
+__all__ = ["SPDFactor", "natural_superlu", "ldl_arrays"]
+
+
+def natural_superlu(A):
+    """SuperLU factorisation of the SPD matrix ``A`` in its own order, without pivoting.
+
+    Parameters
+    ----------
+    A : (n, n) scipy.sparse CSC matrix, float64
+        Symmetric positive definite, already permuted into its elimination order.
+
+    Returns
+    -------
+    scipy.sparse.linalg.SuperLU
+        ``A = L U`` with ``perm_r = perm_c = identity`` (for an SPD matrix and no pivoting).
+    """
+    return spl.splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                    options=dict(SymmetricMode=True, Equil=False))
+
+
+def ldl_arrays(lu):
+    """``(Lp, Li, Lx, Dinv)`` of :func:`natural_superlu`'s factor, or None when SuperLU permuted.
+
+    ``Lp, Li`` (int32) and ``Lx`` (float64) are the unit lower factor in CSC form with ascending
+    rows and the diagonal first in each column; ``Dinv = 1 / diag(U)``, so that
+    ``A = L D L^T`` with ``D = diag(U)``: the arguments of :func:`relax.linalg.sparse.ldl_solve`.
+    None when SuperLU pivoted (rows or columns permuted: then only its own solve is valid).
+    """
+    ident = np.arange(lu.shape[0])
+    if not (np.array_equal(lu.perm_r, ident) and np.array_equal(lu.perm_c, ident)):
+        return None
+    L = lu.L
+    if not sorted_diagonal_first(L.indptr, L.indices):
+        L.sort_indices()
+    if not sorted_diagonal_first(L.indptr, L.indices):
+        return None
+    # int32 indices, as SuperLU gives them: one compiled specialisation of ldl_solve serves all callers
+    return (np.ascontiguousarray(L.indptr, dtype=np.int32), np.ascontiguousarray(L.indices, dtype=np.int32),
+            np.ascontiguousarray(L.data, dtype=np.float64),
+            np.ascontiguousarray(1.0 / lu.U.diagonal(), dtype=np.float64))
+
+
+class SPDFactor:
+    """Sparse ``L D L^T`` factorisation of a symmetric positive definite matrix in a given order.
+
+    SuperLU without pivoting in that order (:func:`natural_superlu`); solves run the compiled sweep
+    :func:`relax.linalg.sparse.ldl_solve` on its factor (blocks of four columns, then single ones),
+    free of BLAS threads.  Should SuperLU ever permute, its own solve is used.
+
+    Parameters
+    ----------
+    A : (n, n) scipy.sparse matrix, float64
+        Symmetric positive definite.
+    order : (n,) int64
+        Elimination order (a permutation of ``range(n)``).
+
+    Attributes
+    ----------
+    order : (n,) int64
+    lu : scipy.sparse.linalg.SuperLU
+        The factor of ``A[order][:, order]``.
+    n : int
+    """
+
+    def __init__(self, A, order):
+        self.order = np.asarray(order, np.int64)
+        Ap = sp.csc_matrix(A)[self.order][:, self.order].tocsc()
+        self.lu = natural_superlu(Ap)
+        self.n = A.shape[0]
+        self._ldl = ldl_arrays(self.lu)
+
+    def solve_ordered(self, B):
+        """``B <- Aₚ⁻¹ B`` in place for an (n, r) C-contiguous float64 block already in elimination order."""
+        if self._ldl is None:
+            B[...] = self.lu.solve(B)
+            return B
+        Lp, Li, Lx, Dinv = self._ldl
+        r = B.shape[1]
+        j = 0
+        while j + 4 <= r:
+            ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3))
+            j += 4
+        while j < r:
+            ldl_solve(Lp, Li, Lx, Dinv, B, (j,))
+            j += 1
+        return B
+
+    def solve(self, b):
+        """``A⁻¹ b`` for (n,) or (n, r) ``b``."""
+        b = np.asarray(b, dtype=np.float64)
+        B = np.ascontiguousarray(b[self.order].reshape(self.n, -1))
+        self.solve_ordered(B)
+        out = np.empty((self.n, B.shape[1]))
+        out[self.order] = B
+        return out.reshape(b.shape)

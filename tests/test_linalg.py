@@ -1,0 +1,94 @@
+"""relax.linalg: the generic sparse layer (orderings, the SPD factor, the compiled LDL^T/SpMV/PCG kernels).
+
+References: scipy's sparse direct solve (spsolve) and dense numpy algebra; the fill of reverse
+Cuthill-McKee for the ordering.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+from relax.linalg import (SPDFactor, ldl_arrays, ldl_solve, natural_superlu, nested_dissection_order, pcg,
+                          sorted_diagonal_first, spmv)
+from relax.mesh import geometry as geo
+from relax.mesh.topology import Topology
+from shapes.polyhedra import geodesic_sphere
+
+
+def _screened_laplacian(frequency, alpha=1.0, seed=0):
+    """``L + alpha M`` (SPD) of a jittered geodesic sphere, with its vertices and edges."""
+    v, f = geodesic_sphere(frequency)
+    rng = np.random.default_rng(seed)
+    v = v * (1.0 + 0.02 * rng.standard_normal(len(v)))[:, None]
+    A = (geo.cotan_laplacian(v, f) + alpha * sp.diags(geo.mixed_voronoi_areas(v, f))).tocsc()
+    return A, v, Topology(f, len(v)).edges
+
+
+def _fill(A, order):
+    return natural_superlu(sp.csc_matrix(A)[order][:, order].tocsc()).L.nnz
+
+
+def test_nested_dissection_is_a_permutation_with_less_fill_than_rcm():
+    A, v, e = _screened_laplacian(32)                        # 10,242 vertices
+    p = nested_dissection_order(v, e, leaf=16)
+    assert np.array_equal(np.sort(p), np.arange(len(v)))
+    rcm = reverse_cuthill_mckee(sp.csr_matrix(A), symmetric_mode=True).astype(np.int64)
+    # on a surface, separators of O(sqrt n): O(n log n) fill against the band's O(n^1.5)
+    assert _fill(A, p) < 0.5 * _fill(A, rcm)
+
+
+@pytest.mark.parametrize("width", [1, 4, 7])
+def test_spd_factor_solves_like_spsolve(width):
+    A, v, e = _screened_laplacian(8, seed=1)
+    F = SPDFactor(A, nested_dissection_order(v, e))
+    assert F._ldl is not None                                   # the compiled sweep, not SuperLU's solve
+    b = np.random.default_rng(2).standard_normal((A.shape[0], width))
+    ref = spl.spsolve(A, b).reshape(b.shape)
+    x = F.solve(b)
+    assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
+    x1 = F.solve(b[:, 0])
+    assert x1.shape == (A.shape[0],) and np.array_equal(x1, x[:, 0])   # a column's result: its own
+
+
+def test_ldl_arrays_are_the_factor():
+    A, v, e = _screened_laplacian(4, seed=3)
+    order = nested_dissection_order(v, e, leaf=8)
+    Ap = sp.csc_matrix(A)[order][:, order].tocsc()
+    Lp, Li, Lx, Dinv = ldl_arrays(natural_superlu(Ap))
+    assert sorted_diagonal_first(Lp, Li) and np.all(Lx[Lp[:-1]] == 1.0)
+    L = sp.csc_matrix((Lx, Li, Lp), shape=Ap.shape).toarray()
+    assert np.allclose(L @ np.diag(1.0 / Dinv) @ L.T, Ap.toarray(), rtol=0, atol=1e-13 * abs(Ap).max())
+
+
+def test_ldl_solve_and_spmv_touch_only_their_columns():
+    A, v, e = _screened_laplacian(4, seed=4)
+    order = nested_dissection_order(v, e, leaf=8)
+    Ap = sp.csc_matrix(A)[order][:, order].tocsc()
+    Lp, Li, Lx, Dinv = ldl_arrays(natural_superlu(Ap))
+    B = np.random.default_rng(5).standard_normal((Ap.shape[0], 4))
+    X = B.copy()
+    ldl_solve(Lp, Li, Lx, Dinv, X, (1, 3))
+    assert np.array_equal(X[:, [0, 2]], B[:, [0, 2]])
+    assert np.allclose(X[:, [1, 3]], np.linalg.solve(Ap.toarray(), B[:, [1, 3]]), rtol=1e-12, atol=0)
+    Y = np.zeros_like(B)
+    spmv(Ap.indptr, Ap.indices, Ap.data, B, Y, (0, 2))
+    assert np.allclose(Y[:, [0, 2]], Ap @ B[:, [0, 2]], rtol=1e-14, atol=1e-14) and not Y[:, [1, 3]].any()
+
+
+def test_pcg_with_a_nearby_factor_reaches_the_direct_solution():
+    A, v, e = _screened_laplacian(8, seed=6)
+    order = nested_dissection_order(v, e)
+    Ap = sp.csc_matrix(A)[order][:, order].tocsc()
+    rng = np.random.default_rng(7)
+    # the diagonal moved by up to 1e-4 relative: the old factor preconditions the new matrix
+    Mp = (Ap + sp.diags(1e-4 * Ap.diagonal() * rng.random(Ap.shape[0]))).tocsc()
+    Lp, Li, Lx, Dinv = ldl_arrays(natural_superlu(Ap))
+    B = rng.standard_normal((Ap.shape[0], 2))
+    X = np.zeros_like(B)
+    napply, rho, ok = pcg(Mp.indptr, Mp.indices, Mp.data, Lp, Li, Lx, Dinv, B, X, (0, 1), 1e-13, 25)
+    ref = spl.spsolve(Mp, B)
+    assert ok and 2 <= napply <= 8 and 0 < rho < 0.02, (napply, rho)
+    assert np.linalg.norm(X - ref) <= 1e-12 * np.linalg.norm(ref)
