@@ -65,7 +65,8 @@ class SPDFactor:
 
     SuperLU without pivoting in that order (:func:`natural_superlu`); solves run the compiled sweep
     :func:`relax.linalg.sparse.ldl_solve` on its factor (blocks of four columns, then single ones),
-    free of BLAS threads.  Should SuperLU ever permute, its own solve is used.
+    free of BLAS threads, and only the ``L D L^T`` arrays are kept (SuperLU's own ``L`` and ``U``
+    are released).  Should SuperLU ever permute, it is kept and its own solve is used.
 
     Parameters
     ----------
@@ -77,17 +78,18 @@ class SPDFactor:
     Attributes
     ----------
     order : (n,) int64
-    lu : scipy.sparse.linalg.SuperLU
-        The factor of ``A[order][:, order]``.
+    lu : scipy.sparse.linalg.SuperLU or None
+        The factor of ``A[order][:, order]`` when SuperLU permuted (its solve is used); else None.
     n : int
     """
 
     def __init__(self, A, order):
         self.order = np.asarray(order, np.int64)
         Ap = sp.csc_matrix(A)[self.order][:, self.order].tocsc()
-        self.lu = natural_superlu(Ap)
+        lu = natural_superlu(Ap)
         self.n = A.shape[0]
-        self._ldl = ldl_arrays(self.lu)
+        self._ldl = ldl_arrays(lu)
+        self.lu = lu if self._ldl is None else None
 
     def solve_ordered(self, B):
         """``B <- Aₚ⁻¹ B`` in place for an (n, r) C-contiguous float64 block already in elimination order."""
