@@ -49,6 +49,18 @@ one, and the ratio against a baseline measured in the same run:
 - ``templates``: the icosahedron template at 2,562, 10,242 and 40,962 vertices built afresh
   (``make_template(..., cache=False)``, kernels compiled) against loaded from the template cache
   (a temporary cache folder).
+- ``factorisations``: the two factorisations the relaxer keeps (the stress problem's pinned
+  cotangent Laplacian, the bending metric's ``L + alpha M``) at 10,242 and 40,962 vertices: factor
+  time, solves of 1 and 12 right-hand sides, peak and kept memory, for ours (relax.linalg: SuperLU
+  without pivoting in nested-dissection order, compiled LDL^T sweeps) and for every library
+  installed (``pip install -e '.[bench]'``: cholespy's CHOLMOD, pyamg; scikit-sparse's CHOLMOD
+  when present), each in its own single-threaded process (scripts/linalg_bench.py); ratios
+  library / ours from the same run.
+- ``linalg_scaling``: the same for ours and the CHOLMOD libraries at 10,242 / 40,962 / 163,842 /
+  655,362 vertices, with the log-log slopes of time and peak memory against N (a few minutes).
+- ``metric_backends``: the whole icosahedron -> sphere relaxation (r 0.5, Gamma 3) at 40,962
+  vertices with the bending metric factorised by ours and by cholespy (an adapter in
+  scripts/linalg_bench.py), interleaved in one process: time ratio, energy and lambda_min differences.
 - ``render``: ``relax.viz.render.render_field`` of H on the 2,562-vertex template, the first
   picture of a process (VTK import and GL context included) and the later ones (median; target
   well under 1 s).
@@ -569,10 +581,133 @@ def case_render(repeat):
             "notes": [f"first picture of the process (VTK import, GL context, shaders): {first:.2f} s"]}
 
 
+def _linalg_bench():
+    """scripts/linalg_bench.py, the factorisation worker (each measurement in its own process)."""
+    if str(HERE) not in sys.path:
+        sys.path.insert(0, str(HERE))
+    import linalg_bench
+
+    return linalg_bench
+
+
+def _factor_rows(sizes, backends, repeat):
+    """One worker row per (N, matrix, backend), with each library's ratios to ours at the same N and matrix."""
+    lb = _linalg_bench()
+    env, rows = _env(), []
+    for n in sizes:
+        for matrix in ("stress", "metric"):
+            reps = min(5, repeat) if n <= 50000 else min(3, repeat) if n <= 200000 else 1
+            got = lb.run_worker(n, matrix, backends, reps, env)
+            ours = got[0]
+            for r in got[1:]:
+                if "error" not in r and "error" not in ours:
+                    r["vs_ours"] = {k: r[k] / ours[k] for k in ("factor_s", "solve1_s", "solve12_s", "peak_MB")}
+            rows += got
+    return rows
+
+
+def _factor_lines(rows):
+    lines = [f"{'N':>7s} {'matrix':6s} {'backend':8s} {'factor':>8s} {'solve 1':>9s} {'solve 12':>9s} "
+             f"{'peak MB':>8s} {'kept MB':>8s} {'resid':>7s}   / ours: factor, solve 1, solve 12, peak"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"{r['n']:7d} {r['matrix']:6s} {r['backend']:8s} failed: {r['error']}")
+            continue
+        ratio = r.get("vs_ours")
+        tail = ("   " + ", ".join(f"{ratio[k]:.2f}" for k in ("factor_s", "solve1_s", "solve12_s", "peak_MB"))
+                if ratio else "")
+        lines.append(f"{r['n']:7d} {r['matrix']:6s} {r['backend']:8s} {r['factor_s']:7.3f}s "
+                     f"{r['solve1_s'] * 1e3:7.2f}ms {r['solve12_s'] * 1e3:7.1f}ms {r['peak_MB']:8.1f} "
+                     f"{r['kept_MB']:8.1f} {r['residual']:7.0e}{tail}")
+    return lines
+
+
+def _factor_headline(case, what, rows, n, lib):
+    """The table row of a factorisation case: our stress factorisation at ``n`` against ``lib``'s."""
+    def timing(r):
+        return {"median_s": r["factor_s"], "min_s": r["factor_s"], "max_s": r["factor_s"], "runs": 1}
+
+    pick = {(r["n"], r["matrix"], r["backend"]): r for r in rows if "error" not in r}
+    ours, base = pick.get((n, "stress", "ours")), pick.get((n, "stress", lib))
+    row = {"case": case, "what": what, "ours": timing(ours), "rows": rows, "notes": _factor_lines(rows)}
+    if base and lib != "ours":
+        row.update(baseline=timing(base), ratio=base["factor_s"] / ours["factor_s"],
+                   baseline_what=f"{lib}: the same stress factorisation at {n} vertices, same run")
+    return row
+
+
+def _libraries():
+    lb = _linalg_bench()
+    return ["ours"] + [b for b in lb.BACKENDS[1:] if lb.available(b)]
+
+
+def case_factorisations(repeat):
+    """Our LDL^T factorisations (SuperLU, nested dissection, compiled sweeps) against the libraries."""
+    backends = _libraries()
+    rows = _factor_rows((10242, 40962), backends, repeat)
+    return _factor_headline("factorisations", "stress factorisation, 40962 vertices (the table: both "
+                            "matrices, 1 and 12 right-hand sides, every library installed)", rows, 40962,
+                            "cholespy" if "cholespy" in backends else backends[-1])
+
+
+def case_linalg_scaling(repeat):
+    """Time and peak memory of both factorisations against N up to 655,362 vertices, with log-log slopes."""
+    lb = _linalg_bench()
+    backends = [b for b in _libraries() if b != "pyamg"]
+    sizes = (10242, 40962, 163842, 655362)
+    rows = _factor_rows(sizes, backends, repeat)
+    slopes, lines = {}, []
+    for matrix in ("stress", "metric"):
+        for b in backends:
+            rs = [r for r in rows if r["matrix"] == matrix and r["backend"] == b and "error" not in r]
+            if len(rs) < 2:
+                continue
+            ns = [r["n"] for r in rs]
+            sl = {k: lb.slope(ns, [max(r[k], 1e-9) for r in rs]) for k in ("factor_s", "solve1_s", "solve12_s",
+                                                                            "peak_MB")}
+            slopes[f"{matrix}/{b}"] = sl
+            lines.append(f"log-log slope against N, {matrix}/{b}: factor {sl['factor_s']:.2f}, solve 1 "
+                         f"{sl['solve1_s']:.2f}, solve 12 {sl['solve12_s']:.2f}, peak memory {sl['peak_MB']:.2f}")
+    row = _factor_headline("linalg_scaling", "stress factorisation, 655362 vertices (the table: time and "
+                           "memory against N, both matrices)", rows, 655362,
+                           "cholespy" if "cholespy" in backends else backends[-1])
+    row["slopes"] = slopes
+    row["notes"] += lines
+    return row
+
+
+def case_metric_backends(repeat):
+    """The relaxer with the bending metric on cholespy instead of ours: does the faster solve pay?"""
+    lb = _linalg_bench()
+    if not lb.available("cholespy"):
+        nan = float("nan")
+        return {"case": "metric_backends", "what": "skipped: cholespy is not installed (pip install -e '.[bench]')",
+                "ours": {"median_s": nan, "min_s": nan, "max_s": nan, "runs": 0}}
+    rounds = max(3, repeat // 2)
+    r = lb._worker(["relax", 40962, rounds], _env())
+    if "error" in r:
+        raise RuntimeError(f"metric_backends worker failed: {r['error']}")
+
+    def stats(b):
+        return _summary_stats([x["seconds"] for x in r["runs"][b]])
+
+    o, c = r["runs"]["ours"][0], r["runs"]["cholespy"][0]
+    return {"case": "metric_backends", "what": "icosahedron -> sphere, 40962 vertices, r 0.5, Gamma 3: the "
+            "whole relaxation, bending metric on ours", "ours": stats("ours"), "baseline": stats("cholespy"),
+            "baseline_what": "the same relaxation with the metric's SPDFactor replaced by cholespy's CHOLMOD, "
+            "interleaved in one process", "ratio": r["median_s"]["cholespy"] / r["median_s"]["ours"],
+            "detail": r,
+            "notes": [f"median of the pairwise ratios cholespy / ours {r['pairwise_ratio_median']:.2f}; "
+                      f"both {o['status']} in {o['iterations']} / {c['iterations']} iterations; E relative "
+                      f"difference {r['rel_diff_E']:.1e}, lambda_min {r['rel_diff_lambda_min']:.1e}"]}
+
+
 CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k,
          "relax10k": case_relax10k, "relax2562": case_relax2562, "import": case_import,
          "startup": case_startup, "templates": case_templates, "render": case_render,
-         "process2562": case_process2562, "process10242": case_process10242}
+         "process2562": case_process2562, "process10242": case_process10242,
+         "factorisations": case_factorisations, "linalg_scaling": case_linalg_scaling,
+         "metric_backends": case_metric_backends}
 
 
 def format_table(rows):
