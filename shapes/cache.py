@@ -116,7 +116,7 @@ def _cpu_model() -> str:
 
 def _package_stamp(name: str) -> str:
     """Path, size and mtime of a package's ``__init__.py``: changes on any reinstall, costs one stat
-    (``importlib.metadata`` would cost 0.15 s)."""
+    (cheaper than reading the version through ``importlib.metadata``)."""
     import importlib.util
 
     try:

@@ -24,7 +24,7 @@ UNIT_VOLUME = 4.0 * np.pi / 3.0
 
 
 def _hull(points):
-    from scipy.spatial import ConvexHull    # here, not at import: scipy.spatial costs 0.5 s to import
+    from scipy.spatial import ConvexHull    # here, not at import: scipy.spatial is slow to import
 
     hull = ConvexHull(points)
     faces = hull.simplices.astype(np.int64)

@@ -17,50 +17,29 @@ carries its defect layout (:mod:`shapes.defects`) snapped to mesh vertices.
 Both rounded shapes have exact Steiner integrals (``meta["steiner"]``),
 against which the meshes converge.
 
-Default shape parameters (``scripts/calibrate_templates.py``).  They are
-fitted on the *mesh* values at the finest default resolution (40,962
-vertices), not on the closed forms: least squares of the relative residuals
-of ``E_W = 2 sum H^2 A``, ``E_C = A`` and ``E_G = int (z_top - z) dV``
-(equal weights) against Table 1.  Step 1 of the script fits the Steiner
-closed forms (icosahedron ``rounding = 0.3556``; platelet ``aspect =
-0.10648``, ``rounding = 0.12062``, all three within 0.2 %); step 2 builds
-the 40,962-vertex mesh, multiplies each closed form by its measured
-mesh/closed-form ratio and re-solves, to a fixed point (3 builds per shape;
-the ratios, about 0.979 and 0.959 for E_W and 1 +- 1e-4 for E_C and E_G,
-hardly move with the parameters).  Result:
+Default shape parameters (:data:`ICOSAHEDRON_ROUNDING`, :data:`PLATELET_ASPECT`,
+:data:`PLATELET_ROUNDING`) are those of ``scripts/calibrate_templates.py``: the least-squares fit,
+with equal weights, of the relative residuals of the *mesh* values of ``E_W = 2 sum H^2 A``,
+``E_C = A`` and ``E_G = int (z_top - z) dV`` against Table 1 at the finest default resolution
+(40,962 vertices), not of the closed forms.  The script fits the Steiner closed forms first, then
+corrects each by its mesh/closed-form ratio at 40,962 vertices and re-solves to a fixed point.
 
-- icosahedron: ``rounding = 0.3461`` (one parameter; core edge 0.793).  Mesh
-  values at 40,962 vertices vs Table 1: E_W 49.18 (-0.05 %), E_C 12.965
-  (+0.50 %), E_G 3.961 (-0.97 %).
-- platelet: ``aspect = 0.10659``, ``rounding = 0.11544`` (side 2.490,
-  height 0.2654 after scaling).  Mesh values at 40,962 vertices: E_W 209.59
-  (-0.00 %), E_C 34.663 (+0.18 %), E_G 0.5559 (+0.16 %): the two-parameter
-  family fits E_W as well as E_C and E_G, the E_W residual is below 0.01 %.
+- icosahedron: ``rounding = 0.3461`` (one parameter; core edge 0.793);
+- platelet: ``aspect = 0.10659``, ``rounding = 0.11544`` (side 2.490, height 0.2654 after
+  scaling).  SPEC's nominal aspect is 0.1; ``aspect=0.1`` remains available.
 
-Caveats.  Because the mesh E_W converges at first order (below), these
-defaults are tied to 40,962 vertices: at other resolutions the mesh E_W
-differs from Table 1 (icosahedron -2.2 %, platelet -4.2 % at 10,242
-vertices), and the continuum (closed-form) values lie above Table 1 (E_W
-50.22, +2.1 %, for the icosahedron; 218.46, +4.2 %, for the platelet; E_C
-and E_G within 1 %).  The platelet's envelope aspect ``h / s = 0.10659`` is
-6.6 % above SPEC's nominal 0.1 (before scaling ``s = 2.473``, ``h =
-0.2636`` instead of 2.526 and 0.2526); ``aspect=0.1`` remains available, but
-at that aspect no rounding brings E_C or E_G within 3.5 % of Table 1
-(closed forms), and the flat-hexagon offset (``rounding = h / 2``), which
-fits E_C and E_G, misses E_W by 8.5 %.
+Because the mesh E_W converges at first order (below), the defaults are tied to 40,962
+vertices: at other resolutions the mesh E_W differs from Table 1, and the closed-form values lie
+above it.  The residuals and the alternatives tried are in ``docs/notes.md``.
 
-Discretisation note: the offset surfaces are C^1 with curvature jumps at the
-junctions of faces, cylinders and spheres; the vertex-based discrete
-Willmore energy therefore converges to the Steiner value at first order only
-(mesh/closed form 0.979 for the icosahedron and 0.959 for the platelet at
-40,962 vertices), whereas area, volume, ``E_G`` and ``int H`` converge at
-second order.
+Discretisation: the offset surfaces are C^1 with curvature jumps at the junctions of faces,
+cylinders and spheres; the vertex-based discrete Willmore energy therefore converges to the
+Steiner value at first order only, whereas area, volume, ``E_G`` and ``int H`` converge at second
+order.
 
-Platelet meshing is coarse-to-fine (``shapes.rounding.mesh_offset_surface``
-with ``base_level=3``): the 642-vertex mesh is relaxed from the premap, then
-subdivided and relaxed 10 steps per level.  Quality at the defaults (obtuse
-fraction / smallest angle): 642: 7.5 % / 31 deg, 2,562: 2.9 % / 32 deg,
-10,242: 1.2 % / 33 deg, 40,962: 0.4 % / 29 deg (about 2 s).
+Platelet meshing is coarse-to-fine (``shapes.rounding.mesh_offset_surface`` with
+``base_level=3``): the 642-vertex mesh is relaxed from the premap, then subdivided and relaxed
+10 steps per level.
 """
 from __future__ import annotations
 
@@ -150,8 +129,8 @@ class Template:
         """``(vertices, faces, defects, defect_vertices)`` with writable copies of the arrays.
 
         Pass these to the compiled kernels (relaxation, stress, Table 1): the template's own arrays
-        are read-only, and numba compiles, and caches, a second version of every kernel for
-        read-only arguments; on a fresh clone that doubles the compile time.
+        are read-only, and numba would compile, and cache, a second version of every kernel for
+        read-only arguments.
         """
         return (np.array(self.mesh.vertices), np.array(self.mesh.faces), self.defects,
                 np.array(self.defect_vertices))

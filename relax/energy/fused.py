@@ -557,7 +557,7 @@ class FusedWorkspace:
     besides saving allocations, it avoids the page faults of fresh memory
     (the buffers total about 280 bytes per vertex, plus about 230 per vertex
     and thread for the parallel kernel, made on the first call with more than
-    one thread), which at 10^4 vertices cost as much as the computation itself.
+    one thread), which are comparable to the computation itself.
 
     Parameters
     ----------

@@ -15,8 +15,8 @@ the cotangent formula for ``Y`` and the face cross products that make up
 
 The signed energy is smooth wherever every ``N_i != 0``, including flat regions,
 where ``Y_i`` is small, tangential and of either side of the surface: it does
-not jump when ``Y_i . N_i`` changes sign, unlike the older
-``sum_i sign(Y_i . N_i) |Y_i|`` (which jumped by ``2 |Y_i|`` there).
+not jump when ``Y_i . N_i`` changes sign, unlike ``sum_i sign(Y_i . N_i) |Y_i|``
+(which jumps by ``2 |Y_i|`` there).
 
 Gradient (signed convention only), by reverse mode in
 :mod:`relax.energy.fused`: ``dE/dY_i = u_i`` and

@@ -36,9 +36,9 @@ __all__ = ["stretching_energy", "stretching_energy_and_gradient",
 
 _LAST = {"solver": None}   # one-entry cache: the last solver built by these wrappers
 
-#: Nested-dissection leaf size of the solvers the wrappers build: less fill (10k vertices: 410k
-#: entries in L instead of 476k at the default 64), so cheaper preconditioner sweeps and
-#: factorisations.  (solve_stress keeps 64: its one-shot values are unchanged to the last bit.)
+#: Nested-dissection leaf size of the solvers the wrappers build: less fill in ``L`` than the
+#: solver's default 64, so cheaper preconditioner sweeps and factorisations.  (solve_stress keeps
+#: 64, its own default.)
 LEAF = 16
 
 

@@ -24,7 +24,7 @@ from .terms import CONVENTIONS, TERMS
 from .willmore import willmore_energy
 
 # TERMS, CONVENTIONS (relax.energy.terms) and normalise_to_unit_radius (relax.mesh.geometry) are
-# imported here for the callers that have always found them in this module.
+# re-exported here, so that callers of energy_terms find them in the same module.
 __all__ = ["TERMS", "CONVENTIONS", "Parameters", "combine", "energy_terms", "normalise_to_unit_radius"]
 
 

@@ -16,11 +16,10 @@ kernels work on the columns ``cols`` (a tuple of column indices, e.g. ``(0, 1)``
 Speed.  ``r = len(cols)`` is part of the tuple's type, so numba compiles one specialisation per
 ``r`` (one for each of the solver's 2- and 4-column blocks) with the column loops unrolled and
 the per-column values of a row held in registers (tuples rebuilt with ``tuple_setitem``); rows
-and columns are indexed unsigned (no negative-index wraparound code in the inner loops).  This
-is as fast as the hand-unrolled 2- and 4-column copies it replaces (10k vertices: the LDL sweeps
-~8 % faster, SpMV within 3 %).  Give ``cols`` as int64 values: from Python a tuple of ints is
-that; inside a compiled caller write ``(np.int64(0), np.int64(1))``, since a tuple of integer
-literals there has literal element types, whose runtime indexing is ~1.5x slower.
+and columns are indexed unsigned (no negative-index wraparound code in the inner loops).  Give
+``cols`` as int64 values: from Python a tuple of ints is that; inside a compiled caller write
+``(np.int64(0), np.int64(1))``, since a tuple of integer literals there has literal element
+types, whose runtime indexing is slower.
 
 Each column's arithmetic is the same, in the same order, whatever the block and the other
 columns: a column's result does not depend on ``cols`` beyond its own index.  Compiled with

@@ -50,7 +50,7 @@ def _as_arrays(vertices, faces):
 
 
 #: Volume enclosed by the triangles (positive for outward orientation), ``sum a . (b x c) / 6``:
-#: :func:`relax.mesh.measures.enclosed_volume` under the name this module has always exported.
+#: :func:`relax.mesh.measures.enclosed_volume` under this module's name for it.
 signed_volume = enclosed_volume
 
 

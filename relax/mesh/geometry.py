@@ -356,8 +356,8 @@ def enclosed_volume(vertices, faces):
 
     The compiled twin of :func:`relax.mesh.measures.enclosed_volume` (the plain-numpy
     definition that :class:`relax.mesh.Mesh` uses without loading numba): the same formula in
-    one pass over the faces (:func:`_wall_moments`), equal to rounding and 10-30x faster, for
-    the relaxer's and the stress solver's per-evaluation volume.
+    one compiled pass over the faces (:func:`_wall_moments`), equal to rounding, for the
+    relaxer's and the stress solver's per-evaluation volume.
     """
     v, f = as_arrays(vertices, faces)
     return float(_wall_moments(v, f, 0.0)[0])

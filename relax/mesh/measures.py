@@ -19,8 +19,8 @@ def as_arrays(vertices, faces):
     Coercion only (no copy when the input already is such a writable array, no validation): the
     one converter of every public wrapper of the kernels, here and in :mod:`relax.energy`.  A
     read-only array (a frozen :class:`relax.mesh.Mesh`'s, a cached template's) is copied: numba
-    compiles a separate specialisation of every kernel for read-only arguments (each of the fused
-    energy kernel's costs ~6 s on a fresh clone), so the kernels only ever see writable ones.
+    compiles a separate specialisation of every kernel for read-only arguments, so the kernels
+    only ever see writable ones (one compiled specialisation each).
     """
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)

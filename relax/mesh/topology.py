@@ -1,6 +1,6 @@
 """Connectivity of a triangle mesh, computed once per face array.
 
-:class:`Topology` holds what every other module used to work out for itself from
+:class:`Topology` holds the connectivity that the other modules need from
 ``faces (m, 3) int64``: the unique edges, the edge of each face corner, the two faces and
 opposite vertices ("wings") of each edge, the face across each edge, and the vertex-face and
 vertex-vertex incidences (vertex rings) in CSR form.  Each piece is computed on first use and

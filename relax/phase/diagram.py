@@ -284,8 +284,8 @@ def boundary_is_stable(table: EnergyTable, a: str, b: str, r: Any, upsilon: floa
 
 def _horner(c: list, x: float) -> float:
     """``numpy.polynomial.polynomial.polyval(x, c)`` for a float ``x``, the same operations in the same
-    order (so the same bits), without numpy's per-call overhead (the root polishing calls it ~10^5 times
-    for one critical-sizes figure)."""
+    order (so the same bits), without numpy's per-call overhead (the Newton polishing of
+    :func:`_positive_real_roots` calls it twice per step)."""
     v = c[-1] + x * 0.0
     for a in c[-2::-1]:
         v = a + v * x

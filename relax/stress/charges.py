@@ -8,9 +8,7 @@ proportional to ``w_j = exp(-|x_j - x_c|^2 / (2 r0^2))``, normalised over the su
     eta_j += s_a * w_j A_j / sum_k w_k A_k.
 
 Weights with ``|x_j - x_c| > 10 r0`` (``w < e^-50``) are dropped (:data:`GAUSS_CUTOFF`); the energy
-this discards is below 1e-20 relative.  The alternative normalisation ``w_j / sum_k w_k`` (no
-areas) changes the authors'-mesh values by < 0.5 % (ico5 at optimal flux: 0.0013352 with areas,
-0.0013405 without; their README quotes 0.00133, Phi* = 0.1785).
+this discards is below 1e-20 relative.
 Because ``s_a`` is linear in the screening flux, so is the charge: ``eta = eta0 + Phi eta1``.
 """
 from __future__ import annotations

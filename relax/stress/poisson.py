@@ -55,8 +55,8 @@ The mixed areas are only piecewise smooth (they switch branch when a triangle
 becomes right-angled), and so is the energy.
 
 Repeated evaluations (:class:`StressSolver`, as the relaxer calls it through
-:mod:`relax.energy.stretching`).  A fresh factorisation costs ~30 ms at 10k
-vertices, far more than everything else.  The solver keeps the factorisation
+:mod:`relax.energy.stretching`).  A fresh factorisation is the dominant cost of
+an evaluation, so the solver keeps the factorisation
 ``L D L^T`` of the matrix at some earlier *anchor* positions and solves the
 current (SPD) systems by conjugate gradients preconditioned with it, from the
 previous call's solutions.  A gradient call solves sigma0, sigma1 and the
@@ -66,15 +66,14 @@ shifted) is ``G x0 + Phi G x1`` with ``x_c`` the pinned solutions and
 ``G u = A (u - <u, 1>_A / sum A)``, so ``p = y0 + Phi y1`` with
 ``L y_c = G x_c``; the y right-hand sides follow the x iterates, and the
 adjoint finishes one or two sweeps after sigma instead of a whole second
-iteration (~6.5 sweeps of the factor per call in a 10k relaxation, instead
-of ~10.6 for sigma then p).  Because the preconditioner
+iteration.  Because the preconditioner
 is a nearby exact factor, ``z = (L D L^T)^-1 r`` is the error itself up to a
 relative ``e = |I - (L D L^T)^-1 M|`` (CG contracts ``|z|`` by ``~e / 2`` per
 step), so the stopping test is on the error, not the residual, and ``z`` is
-added to the returned solution.  Results agree with the direct solve to
-~1e-14 (energy) and ~1e-12 (gradient); the refactorisation policy and the
-determinism rules are in :class:`StressSolver`.  :func:`solve_stress` is one
-direct solve, unchanged.
+added to the returned solution.  The results agree with the direct solve to
+the solver's tolerances (``tol`` for sigma and the energy, ``tol_adjoint`` for
+the gradient); the refactorisation policy and the determinism rules are in
+:class:`StressSolver`.  :func:`solve_stress` is one direct solve.
 """
 from __future__ import annotations
 
@@ -126,8 +125,8 @@ class StressSolver:
 
     - a call on the reuse path whose CG contracted the error by less than
       ``refactor_contraction`` per step (the contraction measures how far the
-      matrix has drifted from the anchor: ~1e-3 after steps of 1e-4 edge,
-      ~1e-2 after 1e-3), or that needed more than ``refactor_apply``
+      matrix has drifted from the anchor: it grows with the displacement since
+      the anchor), or that needed more than ``refactor_apply``
       sweeps of the preconditioner (for the joint iteration of a gradient
       call, sigma's count plus the one or two the adjoint lags behind),
       marks the factor stale;
@@ -158,24 +157,16 @@ class StressSolver:
         Leaf size of the nested dissection.
     reuse : bool
         Reuse factorisations across calls (default True); False factorises
-        every call (the old behaviour).
+        every call.
     tol : float
-        Relative accuracy of sigma0, sigma1 on the reuse path (default 1e-13;
-        the energy then agrees with the direct solve to ~1e-14).
+        Relative accuracy of sigma0, sigma1 on the reuse path (default 1e-13).
     tol_adjoint : float
-        The same for the adjoint ``p = y0 + Phi y1`` (default 1e-12: the
-        gradient agrees with the direct solve of the same elimination order
-        to ~6e-13 on 10k random walks, 1e-13 gives ~3e-13 for ~0.25 more
-        sweeps per call; both are far below the ~5e-11 by which direct solves
-        with two different elimination orders differ.  It does not touch the
-        energy, which depends on ``tol`` only).
+        The same for the adjoint ``p = y0 + Phi y1`` (default 1e-12).  It does
+        not touch the energy, which depends on ``tol`` only.
     refactor_contraction : float
         Mark the factor stale when the worst CG contraction of a call (of the
-        sigma columns) exceeds this (default 0.03: on the 160 evaluations of a
-        150-iteration relaxation at 10k vertices, 0.05 / 0.03 / 0.02 / 0.01
-        give 3 / 6 / 7 / 12 factorisations and 7.0 / 6.45 / 6.44 / 6.11
-        sweeps per reuse call; 0.03 is the cheapest in total, a
-        factorisation costing ~20 sweeps).
+        sigma columns) exceeds this (default 0.03, the cheapest in total
+        sweeps plus factorisations over a relaxation; docs/notes.md).
     refactor_apply : int
         Mark the factor stale when a system needed more preconditioner
         sweeps than this (default 10).
@@ -260,9 +251,9 @@ class StressSolver:
 
         The kept factor is recomputed from the saved anchor positions, which
         reproduces it bit for bit; later calls then give bit-identical results.
-        (A ``warm`` of shape (n - 1, 3), from the solver before the joint
-        adjoint iteration, is accepted: its sigma guesses are kept, the
-        adjoint guess is dropped.)
+        (A ``warm`` of shape (n - 1, 3), the layout of states that hold a single
+        adjoint guess, is accepted: its sigma guesses are kept, the adjoint
+        guess is dropped.)
         """
         perm = np.asarray(state["perm"])
         if not np.array_equal(perm, self.perm):
@@ -327,8 +318,8 @@ class StressSolver:
         self._lu = lu
         self._anchor = v.copy()
         self._stale = False
-        # the L D L^T arrays for the reuse path; None (never seen: no pivoting, natural order)
-        # keeps every call direct
+        # the L D L^T arrays for the reuse path; None (SuperLU permuted, which an SPD matrix in
+        # natural order without pivoting does not make it do) keeps every call direct
         self._ldl = ldl_arrays(lu) if self.reuse else None
         return lu
 

@@ -332,7 +332,7 @@ def _computed_table(vertices: int | None, convention: str) -> EnergyTable:
             raise ValueError(f"vertices must be a positive integer, got {vertices!r}")
         vertices = int(vertices)
     try:
-        from relax.tables.table1 import compute_table  # lazy: the module may not exist yet
+        from relax.tables.table1 import compute_table  # lazy: it loads the templates and the stress solver
     except ImportError as exc:
         raise TableUnavailableError(
             "--table computed needs relax.tables.table1.compute_table, which is not available in this "
