@@ -355,6 +355,49 @@ def make_template(name, *, cache=None, **kw):
     template, in any process, loads it (milliseconds) instead of building it (seconds), and the
     loaded template is bit-identical to a fresh build.  ``cache=False`` builds afresh and leaves the
     cache alone; ``DROPLET_RELAX_CACHE=off`` does so everywhere.
+
+    Parameters
+    ----------
+    name : {"sphere", "icosahedron", "platelet"}
+        Case-insensitive.
+    cache : bool, optional
+        False: build afresh, without the disk cache; None (default): follow ``$DROPLET_RELAX_CACHE``.
+    **kw
+        The builder's arguments: ``n_vertices`` and ``core`` for every shape, ``rounding`` for the
+        icosahedron, ``rounding`` and ``aspect`` for the platelet (see :func:`sphere`,
+        :func:`icosahedron`, :func:`platelet`).
+
+    Returns
+    -------
+    Template
+
+    Raises
+    ------
+    TemplateError
+        Unknown name or argument, or an invalid argument value.
+
+    Examples
+    --------
+    The 642-vertex sphere encloses exactly the unit sphere's volume 4π/3, carries the 12
+    disclinations and 20 sinks of the icosahedral layout, and its discrete Willmore energy
+    ``2 ∫ H² dA`` is near the continuum 8π:
+
+    >>> import numpy as np
+    >>> from relax.energy.willmore import willmore_energy
+    >>> t = make_template("sphere", n_vertices=642)
+    >>> t.mesh.n_vertices, len(t.defects), int(t.defects.q.sum())
+    (642, 32, 12)
+    >>> round(t.mesh.volume / (4 * np.pi / 3), 12)
+    1.0
+    >>> v, f, defects, dv = t.arrays()
+    >>> round(willmore_energy(v, f) / np.pi, 1)          # E_W / π, 8 on the continuum sphere
+    8.0
+
+    The default rounded icosahedron's closed-form (Steiner) E_W, which its meshes converge to at
+    first order (Table 1 of the paper: 49.2, matched by the 40,962-vertex mesh):
+
+    >>> round(make_template("icosahedron", n_vertices=642).meta["steiner"]["E_W"], 1)
+    50.2
     """
     if not isinstance(name, str):
         # a Template (or anything else) in place of its name: name the type, not a page of arrays

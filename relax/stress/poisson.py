@@ -517,5 +517,28 @@ def solve_stress(vertices, faces, defects, defect_vertices, phi=None):
     Returns
     -------
     StressResult
+
+    Examples
+    --------
+    The unit sphere's 12 icosahedral disclinations with the authors' Gaussian cores
+    (r0 = 0.04 R), unscreened (Φ = 0): SPEC section 2 gives ∫σ² dA = 0.045912, so
+    E_S = 0.022956, which the 10,242-vertex sphere reproduces to about 1 %:
+
+    >>> import numpy as np
+    >>> from shapes.templates import make_template
+    >>> v, f, defects, dv = make_template("sphere", n_vertices=10242, core=0.04).arrays()
+    >>> res = solve_stress(v, f, defects, dv, phi=0.0)
+    >>> round(res.energy, 3)
+    0.023
+
+    The charge sums to 4π (Gauss–Bonnet) and σ has zero mean.  At the optimal flux the 20 sinks
+    screen the disclinations and E_S drops about sevenfold (point charges on the continuum sphere:
+    Φ* = 0.6632); ``energy_at`` gives E_S at any other flux from the quadratic ``coeffs``:
+
+    >>> float(round(res.eta.sum() / np.pi, 9)), bool(abs(res.areas @ res.sigma) < 1e-12)
+    (4.0, True)
+    >>> opt = solve_stress(v, f, defects, dv)
+    >>> round(opt.phi, 2), round(opt.energy, 4), round(opt.energy_at(0.0), 3)
+    (0.65, 0.0031, 0.023)
     """
     return StressSolver(vertices, faces, defects, defect_vertices).solve(vertices, phi)

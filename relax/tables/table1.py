@@ -47,6 +47,35 @@ def table_row(vertices, faces, defects=None, defect_vertices=None, *, convention
         Screening flux (default optimal).
     keep_stress : bool
         Add the stress solution on the R = 1 mesh under ``stress`` (not JSON-able).
+
+    Returns
+    -------
+    dict
+        ``E_W, E_H, E_C, E_S, E_G`` (dimensionless, R = 1; ``E_S`` NaN without defects), ``E_H`` in
+        the requested convention and also as ``E_H_signed``, ``E_H_paper`` and ``E_H_edges`` (4 × the
+        exact edge formula ``1/2 sum l theta``); ``Phi`` (the flux used), ``vertices``, ``R_input``
+        (the input's equivalent radius) and ``stats`` (:func:`relax.mesh.quality.mesh_quality`).
+
+    Examples
+    --------
+    The five numbers of the 642-vertex sphere template, in units of π: the continuum sphere has
+    E_W = 8π, E_H = 16π, E_C = 4π and E_G = 4π/3 (SPEC section 1); the input's scale does not
+    matter (every row is at R = 1):
+
+    >>> import numpy as np
+    >>> from shapes.templates import make_template
+    >>> v, f, defects, dv = make_template("sphere", n_vertices=642).arrays()
+    >>> row = table_row(3.0 * v, f, defects, dv)
+    >>> {k: round(row[k] / np.pi, 1) for k in ("E_W", "E_H", "E_C", "E_G")}
+    {'E_W': 8.0, 'E_H': 16.0, 'E_C': 4.0, 'E_G': 1.3}
+    >>> round(row["R_input"], 6), row["vertices"]
+    (3.0, 642)
+
+    Its stretching energy at the optimal screening flux, with the default Gaussian cores: positive
+    and small, above Table 1's 0.0028 on this coarse mesh (it converges slowly with the mesh size):
+
+    >>> 0.0 < row["E_S"] < 0.02, round(row["Phi"], 1)
+    (True, 0.5)
     """
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown E_H convention {convention!r}; use one of {CONVENTIONS}")
