@@ -1,12 +1,13 @@
 """Reading and writing meshes and results.
 
-- :func:`read_mesh` reads any surface meshio understands (.msh, .vtu, .vtk,
-  .ply, .obj, .stl, ...), keeps its triangles and validates the surface
-  (:class:`relax.mesh.Mesh`).  The authors' Gmsh 2.2 files read as they are.
-- :func:`write_vtu` writes a mesh with point data for ParaView / pyvista (VTK XML written
-  here, zlib-compressed binary as meshio writes it: importing meshio costs 0.1-0.4 s, more than
-  the files of a run).
-- :func:`write_pvd` writes a ParaView collection of snapshots.
+- :func:`read_mesh` reads a closed triangle surface: STL, OBJ, PLY, OFF, GLB/glTF through
+  trimesh (:data:`TRIMESH_FORMATS`; coincident vertices, as STL repeats every corner, are
+  merged and counted), everything else meshio reads (.vtu, .vtk, .msh, ...) through meshio; the
+  surface is validated (:class:`relax.mesh.Mesh`).  The authors' Gmsh 2.2 files read as they are.
+- :func:`write_vtu` writes a mesh with point (and field) data for ParaView / pyvista through
+  meshio; :func:`read_vtu` reads one back as arrays.
+- :func:`write_pvd` writes a ParaView collection of snapshots (a time series; meshio has no
+  collection format), :func:`read_pvd` lists one.
 - :func:`atomic_write_text` / :func:`write_json` write through a temporary
   file and ``os.replace``, so a failing run never leaves a truncated file, and
   they refuse to overwrite unless asked.
@@ -16,6 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,9 +27,57 @@ import numpy as np
 from ..mesh.base import Mesh, MeshError
 from ..mesh.measures import as_mesh_arrays
 
-__all__ = ["read_mesh", "write_vtu", "write_pvd", "atomic_write_text", "write_json", "MeshError"]
+__all__ = ["read_mesh", "write_vtu", "read_vtu", "write_pvd", "read_pvd", "atomic_write_text", "write_json",
+           "MeshError", "TRIMESH_FORMATS"]
 
 log = logging.getLogger(__name__)
+
+#: file suffixes read through trimesh (the rest through meshio)
+TRIMESH_FORMATS = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
+
+#: coincident vertices of a trimesh-read file are merged within this fraction of the mesh's extent
+MERGE_TOL = 1e-9
+
+
+def _read_trimesh(path):
+    """``(points (n, 3), faces (m, 3), merged)`` of a file trimesh reads, coincident vertices merged."""
+    import trimesh
+
+    try:
+        m = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types
+        raise MeshError(f"cannot read mesh {path}: {' '.join(str(exc).split()) or type(exc).__name__}") from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+        raise MeshError(f"{path}: no triangles in the file")
+    n0 = len(m.vertices)
+    extent = float(np.ptp(m.vertices, axis=0).max()) if n0 else 0.0
+    if not np.isfinite(extent):
+        raise MeshError(f"{path}: non-finite coordinates")
+    digits = int(np.floor(-np.log10(MERGE_TOL * extent))) if extent > 0 else None
+    m.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=digits)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64), n0 - len(m.vertices)
+
+
+def _read_meshio(path):
+    """``(points (n, 3), faces (m, 3), 0)`` of a file meshio reads."""
+    import meshio
+
+    try:
+        m = meshio.read(path)
+    except (Exception, SystemExit) as exc:  # meshio raises many types, and exits on some files
+        raise MeshError(f"cannot read mesh {path}: {' '.join(str(exc).split()) or type(exc).__name__}") from None
+    tris = [c.data for c in m.cells if c.type == "triangle"]
+    others = sorted({c.type for c in m.cells if c.type not in ("triangle", "vertex", "line")})
+    if others:
+        raise MeshError(f"{path}: only triangle surfaces are supported, found cells of type {others}")
+    if not tris:
+        raise MeshError(f"{path}: no triangles in the file")
+    pts = np.asarray(m.points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+        raise MeshError(f"{path}: points must be 3-D, got shape {pts.shape}")
+    if pts.shape[1] == 2:
+        raise MeshError(f"{path}: points are 2-D; a droplet surface needs 3-D coordinates")
+    return pts, np.concatenate(tris).astype(np.int64), 0
 
 
 def read_mesh(path, validate=True) -> Mesh:
@@ -36,40 +86,33 @@ def read_mesh(path, validate=True) -> Mesh:
     Parameters
     ----------
     path : str or path-like
+        STL, OBJ, PLY, OFF, GLB/glTF (trimesh) or any format meshio reads (.vtu, .vtk, .msh, ...).
     validate : bool
         Check the surface (default); a globally inverted orientation is
-        flipped and logged, anything else wrong raises :class:`MeshError`.
+        flipped and logged, anything else wrong raises :class:`MeshError` (one line, naming
+        the file and the offending element).
 
     Returns
     -------
     Mesh
-        ``meta`` holds ``source`` and ``flipped``.
+        ``meta`` holds ``source``, ``flipped`` and ``merged_vertices`` (coincident vertices
+        merged, trimesh formats).
     """
-    import meshio
-
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise MeshError(f"mesh file not found: {path}")
+    reader = _read_trimesh if path.lower().endswith(TRIMESH_FORMATS) else _read_meshio
+    pts, faces, merged = reader(path)
     try:
-        m = meshio.read(path)
-    except Exception as exc:  # meshio raises many types
-        raise MeshError(f"cannot read mesh {path}: {exc}") from None
-    tris = [c.data for c in m.cells if c.type == "triangle"]
-    others = sorted({c.type for c in m.cells if c.type not in ("triangle", "vertex", "line")})
-    if others:
-        raise MeshError(f"{path}: only triangle surfaces are supported, found cells of type {others}")
-    if not tris:
-        raise MeshError(f"{path}: no triangles in the file")
-    faces = np.concatenate(tris).astype(np.int64)
-    pts = np.asarray(m.points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
-        raise MeshError(f"{path}: points must be 3-D, got shape {pts.shape}")
-    if pts.shape[1] == 2:
-        raise MeshError(f"{path}: points are 2-D; a droplet surface needs 3-D coordinates")
-    mesh = Mesh(pts, faces, validate=validate, meta={"source": path})
+        mesh = Mesh(pts, faces, validate=validate, meta={"source": path})
+    except MeshError as exc:
+        raise MeshError(f"{path}: {exc}") from None
+    if merged:
+        log.info("%s: merged %d coincident vertices (%d left)", path, merged, mesh.n_vertices)
     if mesh.flipped:
         log.warning("%s: faces were inward-oriented; flipped all faces (signed volume now positive)", path)
     mesh.meta["flipped"] = mesh.flipped
+    mesh.meta["merged_vertices"] = int(merged)
     return mesh
 
 
@@ -138,34 +181,25 @@ def write_json(path, obj, overwrite=False):
     return atomic_write_text(path, to_json(obj) + "\n", overwrite=overwrite)
 
 
-_VTK_TYPES = {"f4": "Float32", "f8": "Float64", "i1": "Int8", "i2": "Int16", "i4": "Int32", "i8": "Int64",
-              "u1": "UInt8", "u2": "UInt16", "u4": "UInt32", "u8": "UInt64"}
+def _data_arrays(n, data, what):
+    from html import escape          # (xml.sax.saxutils pulls in urllib.request)
+
+    out = {}
+    for k, a in (data or {}).items():
+        a = np.asarray(a)
+        if n is not None and a.shape[0] != n:
+            raise ValueError(f"{what} {k!r} has {a.shape[0]} rows, mesh has {n} vertices")
+        if n is not None and a.ndim not in (1, 2):
+            raise ValueError(f"{what} {k!r} must be (n,) or (n, k), got shape {a.shape}")
+        if a.dtype.kind not in "biuf":
+            raise ValueError(f"{what} {k!r}: dtype {a.dtype} has no VTK type")
+        # meshio writes names into the XML unescaped
+        out[escape(str(k), quote=True)] = np.ascontiguousarray(a.astype(np.float64) if a.dtype.kind in "fb" else a)
+    return out
 
 
-def _vtk_data_array(name, a, attrs=""):
-    """One ``<DataArray>`` in VTK's compressed binary format: a UInt64 header (number of blocks,
-    block size, last block size, compressed sizes) and the zlib blocks, each part base64-encoded."""
-    import base64
-    import zlib
-
-    a = np.ascontiguousarray(a)
-    if a.dtype.byteorder == ">":
-        a = a.astype(a.dtype.newbyteorder("<"))
-    kind = f"{a.dtype.kind}{a.dtype.itemsize}"
-    if kind not in _VTK_TYPES:
-        raise ValueError(f"point data {name!r}: dtype {a.dtype} has no VTK type")
-    raw = a.tobytes()
-    block = 32768
-    chunks = [raw[i:i + block] for i in range(0, len(raw), block)] or [b""]
-    packed = [zlib.compress(c, 1) for c in chunks]     # level 1: 3x faster than the default, files ~2 % larger
-    header = np.array([len(chunks), block, len(chunks[-1])] + [len(c) for c in packed], dtype="<u8")
-    comps = f' NumberOfComponents="{a.shape[1]}"' if a.ndim == 2 else ""
-    text = base64.b64encode(header.tobytes()).decode() + base64.b64encode(b"".join(packed)).decode()
-    return f'<DataArray type="{_VTK_TYPES[kind]}" Name="{name}"{comps}{attrs} format="binary">{text}</DataArray>'
-
-
-def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
-    """Write a triangle mesh as VTK XML unstructured grid (.vtu).
+def write_vtu(path, vertices, faces, point_data=None, overwrite=False, *, field_data=None, compress=True):
+    """Write a triangle mesh as a VTK XML unstructured grid (.vtu), through meshio.
 
     Parameters
     ----------
@@ -173,39 +207,44 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False):
     faces : (m, 3) int64
     point_data : dict of str -> (n,) or (n, k) array
         Floating-point and boolean arrays are written as Float64, integers as they are.
+    field_data : dict of str -> array, optional
+        Whole-mesh values (VTK field data: a snapshot's step, energy, ...), same conversion.
+    compress : bool
+        zlib-compressed binary (default; about a third of the size) or raw binary, 3-10x faster
+        to write (the snapshots of a run).
     """
-    from html import escape          # (xml.sax.saxutils pulls in urllib.request)
+    import meshio
 
     p = _check_new(path, overwrite)
     v, f = as_mesh_arrays(vertices, faces)
-    arrays = []
-    for k, a in (point_data or {}).items():
-        a = np.asarray(a)
-        if a.shape[0] != len(v):
-            raise ValueError(f"point data {k!r} has {a.shape[0]} rows, mesh has {len(v)} vertices")
-        if a.ndim not in (1, 2):
-            raise ValueError(f"point data {k!r} must be (n,) or (n, k), got shape {a.shape}")
-        a = a.astype(np.float64) if a.dtype.kind == "f" or a.dtype == bool else a
-        arrays.append(_vtk_data_array(escape(str(k), quote=True), a))
-    parts = [
-        '<?xml version="1.0"?>',
-        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64" '
-        'compressor="vtkZLibDataCompressor">',
-        "<UnstructuredGrid>",
-        f'<Piece NumberOfPoints="{len(v)}" NumberOfCells="{len(f)}">',
-        "<Points>", _vtk_data_array("Points", v), "</Points>",
-        "<Cells>",
-        _vtk_data_array("connectivity", f.ravel()),
-        _vtk_data_array("offsets", np.arange(3, 3 * len(f) + 1, 3, dtype=np.int64)),
-        _vtk_data_array("types", np.full(len(f), 5, dtype=np.uint8)),        # VTK_TRIANGLE
-        "</Cells>",
-        "<PointData>", *arrays, "</PointData>",
-        "</Piece>", "</UnstructuredGrid>", "</VTKFile>", "",
-    ]
+    mesh = meshio.Mesh(v, [("triangle", f)], point_data=_data_arrays(len(v), point_data, "point data"),
+                       field_data={k: np.atleast_1d(a) for k, a in _data_arrays(None, field_data, "field data").items()})
     with _replacing(p, ".vtu") as tmp:
-        with open(tmp, "w", encoding="ascii") as fh:
-            fh.write("\n".join(parts))
+        meshio.write(tmp, mesh, file_format="vtu", compression="zlib" if compress else None)
     return p
+
+
+def read_vtu(path):
+    """A triangle mesh written by :func:`write_vtu` (or any .vtu/.vtk of triangles).
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    point_data : dict of str -> ndarray
+    field_data : dict of str -> ndarray
+    """
+    import meshio
+
+    try:
+        m = meshio.read(os.fspath(path))
+    except (Exception, SystemExit) as exc:  # meshio raises many types, and exits on some files
+        raise MeshError(f"cannot read {path}: {' '.join(str(exc).split()) or type(exc).__name__}") from None
+    tris = [c.data for c in m.cells if c.type == "triangle"]
+    if not tris:
+        raise MeshError(f"{path}: no triangles in the file")
+    return (np.asarray(m.points, dtype=np.float64), np.concatenate(tris).astype(np.int64),
+            {k: np.asarray(a) for k, a in m.point_data.items()}, {k: np.asarray(a) for k, a in m.field_data.items()})
 
 
 def write_pvd(path, entries, overwrite=True):
@@ -222,3 +261,19 @@ def write_pvd(path, entries, overwrite=True):
         lines.append(f'    <DataSet timestep="{float(t):.12g}" group="" part="0" file="{name}"/>')
     lines += ["  </Collection>", "</VTKFile>", ""]
     return atomic_write_text(path, "\n".join(lines), overwrite=overwrite)
+
+
+def read_pvd(path):
+    """The data sets of a ParaView collection: list of ``(timestep, Path of the file)``, in file order
+    (paths relative to the collection's folder resolved)."""
+    p = Path(path)
+    text = p.read_text()
+    out = []
+    for tag in re.findall(r"<DataSet\b[^>]*>", text):
+        t = re.search(r'timestep="([^"]*)"', tag)
+        f = re.search(r'file="([^"]*)"', tag)
+        if f is None:
+            continue
+        out.append((float(t.group(1)) if t and t.group(1) else float(len(out)), p.parent / f.group(1)))
+    return out
+
