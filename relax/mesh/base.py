@@ -8,8 +8,9 @@ dtypes, optionally validates, and caches nothing but its connectivity
 Validation (:func:`validate_closed_surface`) checks, in this order, that the
 surface is a usable closed droplet: finite coordinates, well-formed faces, no
 unused or repeated vertices, no zero-area faces, every edge shared by exactly
-two faces (closed and edge-manifold), consistently oriented faces, and a single
-connected component.  Each failure raises :class:`MeshError` naming the problem
+two faces (closed and edge-manifold), consistently oriented faces, one fan of
+faces around every vertex (vertex-manifold: no two sheets touching at a point),
+a single connected component, and the topology of a sphere (Euler characteristic 2).  Each failure raises :class:`MeshError` naming the problem
 and the offending element.  The only repair ever made is the global orientation
 flip (:func:`orient_outward`), which is reported to the caller.
 """
@@ -155,6 +156,10 @@ def _validate(vertices, faces, area_tol=AREA_TOL):
             f"inconsistent orientation: faces {fa.tolist()} traverse edge ({e[0]}, {e[1]}) "
             f"in the same direction ({wrong.size} such edges)"
         )
+    pinched = _pinched_vertex(f, topo)
+    if pinched is not None:
+        raise MeshError(f"non-manifold vertex {pinched[0]}: its faces form {pinched[1]} separate fans "
+                        "(surfaces touching at a point)")
     ncomp, labels = _components(len(v), edges)
     if ncomp != 1:
         sizes = np.bincount(labels)
@@ -162,7 +167,44 @@ def _validate(vertices, faces, area_tol=AREA_TOL):
             f"mesh has {ncomp} connected components (sizes {sorted(sizes.tolist(), reverse=True)[:5]}); "
             "a droplet is one closed surface"
         )
+    chi = len(v) - len(edges) + len(f)
+    if chi != 2:
+        raise MeshError(f"surface of genus {(2 - chi) // 2} (Euler characteristic {chi}, not 2): "
+                        "a droplet is a topological sphere")
     return v, f, topo
+
+
+def _pinched_vertex(f, topo):
+    """``(vertex, fans)`` of the first vertex whose faces form more than one fan, or None.
+
+    Corners (face, corner) of one vertex are joined across each edge they share; on a manifold
+    surface the corners of every vertex form one component.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    h = np.arange(f.size)
+    eid = topo.face_edge.ravel()
+    fwd = f.ravel() < np.roll(f, -1, axis=1).ravel()
+    hf = np.empty(len(topo.edges), dtype=np.int64)
+    hb = np.empty(len(topo.edges), dtype=np.int64)
+    hf[eid[fwd]] = h[fwd]
+    hb[eid[~fwd]] = h[~fwd]
+
+    def nxt(x):
+        return x - x % 3 + (x % 3 + 1) % 3
+
+    a = np.concatenate([hf, nxt(hf)])           # half-edge h starts at corner h; its twin ends there
+    b = np.concatenate([nxt(hb), hb])
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(f.size, f.size))
+    n_comp, label = connected_components(g, directed=False)
+    if n_comp == topo.n_vertices:
+        return None
+    vert = f.ravel()
+    pairs = np.unique(np.column_stack([vert, label]), axis=0)
+    fans = np.bincount(pairs[:, 0], minlength=topo.n_vertices)
+    k = int(np.flatnonzero(fans > 1)[0])
+    return k, int(fans[k])
 
 
 def orient_outward(vertices, faces):

@@ -437,7 +437,7 @@ class _Relaxation:
         if P is None:
             self.status, self.message = "mesh_failure", "volume became non-positive"
             return False
-        desc = shape_descriptors(P, self.faces)
+        desc = shape_descriptors(P, self.faces, analysis=False)
         if desc["area_ratio"] > o.runaway_area:
             self.status = "unbounded"
             self.message = (f"area grew to {desc['area_ratio']:.2f} x the sphere's while E kept falling "
@@ -446,7 +446,7 @@ class _Relaxation:
         if o.check_family and left_family(self.initial["descriptors"], desc):
             self.status = "left_family"
             self.message = (f"shape left its template family (relax.mesh.descriptors.left_family): now "
-                            f"{classify_shape(desc)} (area ratio {desc['area_ratio']:.3f}, height/width "
+                            f"{classify_shape(shape_descriptors(P, self.faces))} (area ratio {desc['area_ratio']:.3f}, height/width "
                             f"{desc['height_width']:.3f}, asphericity {desc['asphericity']:.3f}, "
                             f"max|H| {desc['max_abs_H']:.2f})")
             return False
@@ -797,7 +797,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
     callback : callable, optional
         ``callback(info) -> bool`` after every unit of work; ``info`` has
         ``iteration, energy, gnorm, seconds, status, phase`` and the callables
-        ``checkpoint()`` and ``physical()``, and ``faces``.  Returning True
+        ``checkpoint()`` and ``physical()``, and ``faces`` and ``defect_vertices``.  Returning True
         stops the run with status ``interrupted``.
     phi : float, optional
         Fixed screening flux (default: the optimal one at every shape).
@@ -822,7 +822,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         if callback is not None:
             info = {"iteration": run.nit, "energy": run.lstate.f, "gnorm": run.gnorm(), "seconds": elapsed(),
                     "status": run.status, "phase": run.phase, "checkpoint": lambda: run.state(elapsed()),
-                    "physical": run.physical, "faces": run.faces}
+                    "physical": run.physical, "faces": run.faces, "defect_vertices": run.dv}
             if callback(info) and run.status is None:
                 run.status, run.message = "interrupted", "stopped by request; resume from the checkpoint"
     P = run.physical()

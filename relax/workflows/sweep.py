@@ -38,7 +38,9 @@ is one): ``E_W_relaxed`` ... ``E_G_relaxed``, ``Phi_relaxed``; the work:
 ``mode_l`` (dominant degree of the lowest mode), ``gradient_norm`` (force
 density, κ/R³), ``volume_error``, ``left_family``; the shape descriptors of
 the last level (:func:`relax.mesh.descriptors.shape_descriptors`; its global
-``H_edge`` as ``H_edge_global``); and ``message``.
+``H_edge`` as ``H_edge_global``); ``message``; and, last, the shape analysis of the last level
+(:data:`relax.mesh.descriptors.ANALYSIS_KEYS`: ``facet_count``, ``facet_fraction``,
+``hull_deficit``, ``inertia_1`` ... ``inertia_3``).
 
 Workers (local processes or a Dask cluster) only compute and return arrays
 and numbers; the driver alone writes files, so workers need no shared disk.
@@ -62,6 +64,7 @@ import numpy as np
 from ..energy.terms import TERMS
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, write_vtu
+from ..mesh.descriptors import ANALYSIS_KEYS
 from shapes.defects import DEFAULT_CORE
 from shapes.names import TEMPLATE_NAMES
 
@@ -76,7 +79,8 @@ COLUMNS = (["point", "r", "gamma", "template", "status", "lambda_min", "E_relaxe
             "E_extrapolated", "E_error", "vertices", "vertices_fine", "H_edge", "class", "flags", "order",
             "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["Phi_fixed"] + [f"{t}_relaxed" for t in TERMS]
            + ["Phi_relaxed", "iterations", "iterations_fine", "saddles", "mode_l", "gradient_norm",
-              "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"])
+              "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"]
+           + list(ANALYSIS_KEYS))
 
 
 #: thread counts a process-pool worker starts with (unless the caller's environment sets them)
@@ -238,6 +242,8 @@ def task_row(task, row):
         out[d] = row["descriptors"][d]
     out["H_edge_global"] = row["descriptors"]["H_edge"]
     out["message"] = " ".join(str(row["message"]).split())
+    for d in ANALYSIS_KEYS:
+        out[d] = row["descriptors"][d]
     return out
 
 
