@@ -9,8 +9,9 @@ at fixed volume, against the top wall.  Examples (``droplet-relax relax`` takes 
     python scripts/relax_shape.py --config run.toml            # the same keys as the options, in TOML
     python scripts/relax_shape.py --resume runs/ico2sphere     # continue a stopped run
 
-Writes into --out: config.json, checkpoint.npz (while running), snapshots/ and trajectory.pvd,
-and at the end final.vtu, final.png and summary.json.  Progress goes to stderr every few seconds
+Writes into --out: config.json, checkpoint.npz (while running), snapshots/, trajectory.pvd and
+trajectory.csv, and at the end final.vtu, final.png and summary.json (``droplet-relax render
+DIR`` draws the trajectory as a movie).  Progress goes to stderr every few seconds
 (--quiet silences it); Ctrl-C or SIGTERM writes a checkpoint and stops cleanly.
 """
 from __future__ import annotations
@@ -21,7 +22,7 @@ import sys
 __all__ = ["KEYS", "build_parser", "main"]
 
 KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "max_iter", "tol",
-        "out", "checkpoint_every", "snapshot_every", "eigenvalues")
+        "out", "checkpoint_every", "snapshot_every", "movie_frames", "eigenvalues")
 
 
 def build_parser(prog=None):
@@ -49,7 +50,11 @@ def build_parser(prog=None):
     run.add_argument("--no-certify", action="store_true",
                      help="skip the Hessian check at the stationary point (status stationary)")
     run.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, help="default 50 iterations")
-    run.add_argument("--snapshot-every", dest="snapshot_every", type=int, help="default 100 iterations")
+    run.add_argument("--snapshot-every", dest="snapshot_every", type=int,
+                     help="largest gap between two snapshots (default 100 iterations)")
+    run.add_argument("--movie-frames", dest="movie_frames", type=int,
+                     help="snapshots on a geometric schedule: about this many if the run uses all of --max-iter, "
+                          "plus one at each phase event and the end (default 24)")
     run.add_argument("--out", help="output folder (must not hold another run)")
     run.add_argument("--config", help="TOML (or JSON) file with the same keys")
     run.add_argument("--resume", metavar="DIR", help="continue the stopped run in DIR")

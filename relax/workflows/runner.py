@@ -5,8 +5,10 @@ A run folder holds
 - ``config.json``: the run's parameters (written first; a resumed run must match it);
 - ``checkpoint.npz``: the full minimiser state, replaced atomically every
   ``checkpoint_every`` iterations and when the run is stopped (SIGINT/SIGTERM);
-- ``snapshots/step_NNNNNN.vtu`` and ``trajectory.pvd``: the shape every
-  ``snapshot_every`` iterations (ParaView opens the .pvd as a time series);
+- ``snapshots/step_NNNNNN.vtu``, ``trajectory.pvd`` and ``trajectory.csv``: the shape on a
+  geometric schedule of about ``movie_frames`` frames, at phase events and at the end, with H
+  and sigma2 (:mod:`relax.workflows.snapshots`; ParaView opens the .pvd as a time series,
+  ``droplet-relax render`` makes it a movie);
 - at the end, whatever the status: ``final.vtu`` (point data H, K, sigma,
   sigma2, area, defect_charge), ``final.png`` (off-screen render coloured by
   H) and ``summary.json`` (parameters, every term initial and final, Phi*,
@@ -38,7 +40,7 @@ from ..mesh import geometry as geo
 from ..mesh.defects import Defects
 from ..energy.total import Parameters
 from ..io.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from ..io.meshio_io import atomic_write_text, to_json, write_json, write_pvd, write_vtu
+from ..io.meshio_io import atomic_write_text, to_json, write_json, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
 from ..tables.table1 import read_droplet
 
@@ -79,6 +81,7 @@ class RunConfig:
     eigenvalues: int = 8
     checkpoint_every: int = 50
     snapshot_every: int = 100
+    movie_frames: int = 24
     progress_seconds: float = 5.0
     render: bool = True
 
@@ -93,7 +96,7 @@ class RunConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 raise ConfigError(f"{k} must be a finite number, got {v!r}")
-        for k in ("vertices", "max_iter", "checkpoint_every", "snapshot_every", "eigenvalues"):
+        for k in ("vertices", "max_iter", "checkpoint_every", "snapshot_every", "eigenvalues", "movie_frames"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ConfigError(f"{k} must be a positive integer, got {v!r}")
@@ -329,19 +332,12 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
                 log.warning("stress fields not written: %s", exc)
         return surface_fields(v, f, st, dv, prep.defects)
 
-    pvd_entries = []
-    pvd_path = out / "trajectory.pvd"
-    if resume and pvd_path.exists():
-        import re
+    from .snapshots import Snapshots
 
-        pvd_entries = [(float(t), n) for t, n in
-                       re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', pvd_path.read_text())]
+    snaps = Snapshots(out, prep.defects, movie_frames=config.movie_frames, max_iter=config.max_iter,
+                      snapshot_every=config.snapshot_every, resume=resume)
     if not resume:
-        name = "snapshots/step_000000.vtu"
-        write_vtu(out / name, prep.vertices, prep.faces, {"H": geo.mean_curvature(prep.vertices, prep.faces)},
-                  overwrite=True)
-        pvd_entries.append((0, name))
-        write_pvd(pvd_path, pvd_entries)
+        snaps.first(prep.vertices, prep.faces, prep.defect_vertices)
     stop = {"flag": False}
 
     def on_signal(signum, frame):
@@ -362,12 +358,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             log.info("iter %6d  E = %.10g  force density = %.3g  (%.0f s)", it, info["energy"], info["gnorm"],
                      info["seconds"])
         want_stop = stop["flag"] or (stop_after is not None and it >= stop_after)
-        if it > 0 and it % config.snapshot_every == 0 and (not pvd_entries or pvd_entries[-1][0] != it):
-            P = info["physical"]()
-            name = f"snapshots/step_{it:06d}.vtu"
-            write_vtu(out / name, P, info["faces"], {"H": geo.mean_curvature(P, info["faces"])}, overwrite=True)
-            pvd_entries.append((it, name))
-            write_pvd(pvd_path, pvd_entries)
+        snaps(info)
         if want_stop or (it > 0 and it % config.checkpoint_every == 0):
             save_checkpoint(ck, info["checkpoint"](), prep.fingerprint)
         return want_stop
@@ -378,6 +369,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+    snaps.last(res)
     _write_outputs(prep, res, out, fields_fn)
     if res.status != "interrupted" and ck.exists():
         os.replace(ck, out / "checkpoint.final.npz")
