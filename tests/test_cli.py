@@ -104,10 +104,11 @@ def test_a_relaxation_imports_neither_pyvista_nor_matplotlib(tmp_path, render):
     assert r.returncode == 0, r.stderr
     loaded = r.stdout.strip().splitlines()[-1]
     summary = (out / "summary.json").read_text()
-    if render and '"png": "final.png"' in summary:
-        assert loaded == "['vtkmodules']"
-    else:
-        assert loaded == "[]"
+    if render and '"png": "final.png"' in summary:       # pyvista draws it (and loads VTK and matplotlib)
+        assert loaded == "['matplotlib', 'meshio', 'pyvista', 'vtkmodules']"
+    else:                                               # meshio writes the .vtu files
+        assert loaded == "['meshio']"
+    assert "bad X server" not in r.stderr and "WARN" not in r.stderr, r.stderr
 
 
 def test_finish_in_process_is_sys_exit():

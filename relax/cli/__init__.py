@@ -30,7 +30,8 @@ COMMANDS = {
     "phase-diagram": ("phase_diagram", "phase_diagram.py", "the fixed-template (r, Gamma) phase diagram (Fig. 2d)"),
     "critical-sizes": ("critical_sizes", "critical_sizes.py", "critical sizes for faceting and flattening (Fig. 3)"),
     "delta-gamma": ("delta_gamma", "delta_gamma.py", "Delta-gamma(R): predict it, or fit Y and 1/H0 (Fig. 1f)"),
-    "render": ("render", "render.py", "off-screen PNGs of sigma^2 on the three templates (Fig. 2a-c)"),
+    "render": ("render", "render.py",
+               "off-screen pictures and movies of runs, sweeps, branches and meshes; sigma^2 on the templates"),
 }
 
 

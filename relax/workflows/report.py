@@ -756,6 +756,9 @@ def write_report(out, tables=None, table_label=None, wall_seconds=None, title=No
         plot_relaxed_gain(s, out / "relaxed_gain.png",
                           fixed_label="fixed: " + (s["fixed_source"] if s["tables"] is not None
                                                    else f"templates at {cfg['vertices']} v"))
+    from ..viz.gallery import write_gallery
+
+    gallery = write_gallery(out)    # gallery.png, or None when it could not be drawn
     a = s["agreement"]
     grid = (f"r = {', '.join(f'{x:.3g}' for x in cfg['r'])} × Γ = {', '.join(f'{x:.3g}' for x in cfg['gamma'])} "
             f"({len(cfg['r'])} × {len(cfg['gamma'])} points); Υ = {cfg['upsilon']:g}, Π = {cfg['pi']:g}")
@@ -781,6 +784,7 @@ def write_report(out, tables=None, table_label=None, wall_seconds=None, title=No
                                  "boundaries move by less than 1 % of the Γ range shown), so one panel."
                                  if s_fig["conventions_coincide"] else " One panel per E_H convention (they differ "
                                  "on these templates)."), "",
+             *([f"![the lowest certified minimum at each point, coloured by H]({gallery})", ""] if gallery else []),
              "![relaxed minus fixed](relaxed_gain.png)", "",
              f"Figure: E_extrapolated − E_fixed of every certified minimum with its error bar E_error (fixed: "
              f"{s['fixed_source']}); grey dots: the same-mesh difference at the coarse level.", "",

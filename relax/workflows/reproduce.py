@@ -407,6 +407,8 @@ def _write_report(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reu
           f"{_status_counts(main)}. Full report: [sweep/report.md](sweep/report.md).", "",
           answer_paragraph(main), "", agreement_text(main), "",
           "![relaxed phase diagram](sweep/relaxed_phase.png)", "",
+          *(["![the shapes: lowest certified minimum at each point](sweep/gallery.png)", ""]
+            if (out / "sweep" / "gallery.png").exists() else []),
           "![relaxed minus fixed](sweep/relaxed_gain.png)", "", consistency_text(main), "",
           "**Where resolution stops it.** " + resolution_text(main), "", "Rows by status:", ""] + status_table(main)
     if "gravity" in sweeps:
