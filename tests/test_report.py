@@ -144,8 +144,9 @@ def test_report_and_figures_without_font_warnings(tmp_path, caplog):
     assert answer_paragraph(summarise(out)) in text
     assert re.search(r"ended `under_resolved`.*from r = 10", text)
     assert "| `under_resolved` | 3 |" in text
-    for f in ("relaxed_phase.png", "relaxed_gain.png"):
+    for f in ("relaxed_phase.png", "relaxed_gain.png", "gallery.png"):
         assert (out / f).stat().st_size > 10_000
+    assert "](gallery.png)" in text
 
 
 def test_error_bar_check_names_minima_above_their_template(tmp_path):

@@ -53,6 +53,9 @@ def test_quick_job_end_to_end(tmp_path):
     for needle in ("## 4. The relaxed phase diagram", "Where resolution stops it", "Agreement on certified minima",
                    "Closing note", "vertex budget"):
         assert needle in text
-    for f in ("sweep/relaxed_phase.png", "sweep/relaxed_gain.png", "sweep/report.md", "table1.md", "job.json"):
+    for f in ("sweep/relaxed_phase.png", "sweep/relaxed_gain.png", "sweep/gallery.png", "sweep/report.md",
+              "table1.md", "job.json"):
         assert (out / f).exists(), f
+    assert "](sweep/gallery.png)" in text and "](gallery.png)" in (out / "sweep" / "report.md").read_text()
     assert "Substituting" not in r.stderr
+    assert "bad X server" not in r.stderr and "WARN" not in r.stderr, r.stderr

@@ -1,4 +1,4 @@
-"""relax.io.write_vtu writes VTK XML itself: meshio and VTK read back exactly what was written."""
+"""relax.io.write_vtu writes through meshio: meshio and VTK read back exactly what was written; PVD collections."""
 import numpy as np
 import pytest
 
@@ -52,3 +52,18 @@ def test_checks(tmp_path):
     with pytest.raises(FileNotFoundError):
         write_vtu(tmp_path / "no" / "c.vtu", v, f)
     assert not [q for q in tmp_path.iterdir() if q.suffix == ".vtu" and q.name.startswith(".")]
+
+
+def test_uncompressed_snapshot_files_and_collections(tmp_path):
+    from relax.io import read_pvd, read_vtu, write_pvd
+
+    v, f = _mesh()
+    a = write_vtu(tmp_path / "a.vtu", v, f, {"H": v[:, 2]})
+    b = write_vtu(tmp_path / "b.vtu", v, f, {"H": v[:, 2]}, compress=False)
+    assert b.stat().st_size > 1.5 * a.stat().st_size
+    for p in (a, b):
+        vv, ff, pdata, fdata = read_vtu(p)
+        assert np.array_equal(vv, v) and np.array_equal(ff, f) and np.array_equal(pdata["H"], v[:, 2])
+        assert fdata == {}
+    write_pvd(tmp_path / "s.pvd", [(0, "a.vtu"), (12, "b.vtu")])
+    assert read_pvd(tmp_path / "s.pvd") == [(0.0, tmp_path / "a.vtu"), (12.0, tmp_path / "b.vtu")]

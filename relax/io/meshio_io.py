@@ -4,8 +4,8 @@
   trimesh (:data:`TRIMESH_FORMATS`; coincident vertices, as STL repeats every corner, are
   merged and counted), everything else meshio reads (.vtu, .vtk, .msh, ...) through meshio; the
   surface is validated (:class:`relax.mesh.Mesh`).  The authors' Gmsh 2.2 files read as they are.
-- :func:`write_vtu` writes a mesh with point (and field) data for ParaView / pyvista through
-  meshio; :func:`read_vtu` reads one back as arrays.
+- :func:`write_vtu` writes a mesh with point data for ParaView / pyvista through meshio (which
+  writes no field data); :func:`read_vtu` reads one back as arrays, field data included.
 - :func:`write_pvd` writes a ParaView collection of snapshots (a time series; meshio has no
   collection format), :func:`read_pvd` lists one.
 - :func:`atomic_write_text` / :func:`write_json` write through a temporary
@@ -181,24 +181,24 @@ def write_json(path, obj, overwrite=False):
     return atomic_write_text(path, to_json(obj) + "\n", overwrite=overwrite)
 
 
-def _data_arrays(n, data, what):
+def _data_arrays(n, data):
     from html import escape          # (xml.sax.saxutils pulls in urllib.request)
 
     out = {}
     for k, a in (data or {}).items():
         a = np.asarray(a)
-        if n is not None and a.shape[0] != n:
-            raise ValueError(f"{what} {k!r} has {a.shape[0]} rows, mesh has {n} vertices")
-        if n is not None and a.ndim not in (1, 2):
-            raise ValueError(f"{what} {k!r} must be (n,) or (n, k), got shape {a.shape}")
+        if a.shape[0] != n:
+            raise ValueError(f"point data {k!r} has {a.shape[0]} rows, mesh has {n} vertices")
+        if a.ndim not in (1, 2):
+            raise ValueError(f"point data {k!r} must be (n,) or (n, k), got shape {a.shape}")
         if a.dtype.kind not in "biuf":
-            raise ValueError(f"{what} {k!r}: dtype {a.dtype} has no VTK type")
+            raise ValueError(f"point data {k!r}: dtype {a.dtype} has no VTK type")
         # meshio writes names into the XML unescaped
         out[escape(str(k), quote=True)] = np.ascontiguousarray(a.astype(np.float64) if a.dtype.kind in "fb" else a)
     return out
 
 
-def write_vtu(path, vertices, faces, point_data=None, overwrite=False, *, field_data=None, compress=True):
+def write_vtu(path, vertices, faces, point_data=None, overwrite=False, *, compress=True):
     """Write a triangle mesh as a VTK XML unstructured grid (.vtu), through meshio.
 
     Parameters
@@ -207,8 +207,6 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False, *, field_
     faces : (m, 3) int64
     point_data : dict of str -> (n,) or (n, k) array
         Floating-point and boolean arrays are written as Float64, integers as they are.
-    field_data : dict of str -> array, optional
-        Whole-mesh values (VTK field data: a snapshot's step, energy, ...), same conversion.
     compress : bool
         zlib-compressed binary (default; about a third of the size) or raw binary, 3-10x faster
         to write (the snapshots of a run).
@@ -217,8 +215,7 @@ def write_vtu(path, vertices, faces, point_data=None, overwrite=False, *, field_
 
     p = _check_new(path, overwrite)
     v, f = as_mesh_arrays(vertices, faces)
-    mesh = meshio.Mesh(v, [("triangle", f)], point_data=_data_arrays(len(v), point_data, "point data"),
-                       field_data={k: np.atleast_1d(a) for k, a in _data_arrays(None, field_data, "field data").items()})
+    mesh = meshio.Mesh(v, [("triangle", f)], point_data=_data_arrays(len(v), point_data))
     with _replacing(p, ".vtu") as tmp:
         meshio.write(tmp, mesh, file_format="vtu", compression="zlib" if compress else None)
     return p

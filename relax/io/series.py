@@ -2,10 +2,10 @@
 
 The format (written by :mod:`relax.workflows.snapshots`, and by anything that writes a branch):
 ``<name>.pvd`` lists the frames (``timestep`` = step, ``file`` = a ``.vtu`` with point data
-``H`` and ``sigma2`` and field data ``step``, ``value``, ``E``); ``<name>.csv`` beside it, the
-columns :data:`SERIES_COLUMNS` (``step, parameter, value, E, status``), describes each step.
-Without the CSV a frame's field data are used (parameter and status then unnamed), without
-those the ``timestep`` alone.
+``H`` and ``sigma2``); ``<name>.csv`` beside it, the columns :data:`SERIES_COLUMNS` (``step,
+parameter, value, E, status``), describes each step.  Without the CSV, a frame's VTK field data
+``step``, ``value``, ``E`` are used when it has them (as VTK and pyvista write them; parameter
+and status are then unnamed), else the ``timestep`` alone.
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ A series folder (a run, or a continuation branch: the same format) holds
 - ``<name>.pvd``: a ParaView collection; each ``DataSet`` has ``timestep`` = the step and
   ``file`` = its frame;
 - the frames, ``.vtu`` with point data ``H`` (signed mean curvature, 1/R) and ``sigma2`` (sigma^2
-  at the optimal flux, when the droplet has defects) and field data ``step``, ``value``, ``E``;
+  at the optimal flux, when the droplet has defects);
 - ``<name>.csv``: one row per frame, columns ``step, parameter, value, E, status`` (for a run:
   the iteration, ``force density``, its value in kappa/R^3, the energy in kappa, the phase
   ``lbfgs``/``newton`` and, on the last frame, the run's status).
@@ -107,8 +107,7 @@ class Snapshots:
         if s2 is not None:
             data["sigma2"] = s2
         name = f"snapshots/step_{int(step):06d}.vtu"
-        write_vtu(self.out / name, P, faces, data, overwrite=True, compress=False,
-                  field_data={"step": np.array([int(step)]), "value": np.array([gnorm]), "E": np.array([energy])})
+        write_vtu(self.out / name, P, faces, data, overwrite=True, compress=False)
         self.entries.append((int(step), name))
         self.rows.append({"step": int(step), "parameter": "force density", "value": float(gnorm),
                           "E": float(energy), "status": status})
