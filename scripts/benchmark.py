@@ -49,9 +49,14 @@ one, and the ratio against a baseline measured in the same run:
 - ``templates``: the icosahedron template at 2,562, 10,242 and 40,962 vertices built afresh
   (``make_template(..., cache=False)``, kernels compiled) against loaded from the template cache
   (a temporary cache folder).
-- ``render``: ``relax.viz.render.render_field`` of H on the 2,562-vertex template, the first
-  picture of a process (VTK import and GL context included) and the later ones (median; target
-  well under 1 s).
+- ``render``: ``relax.viz.render.render_field`` of H on the 2,562-vertex template in fresh
+  processes: the first picture of each (pyvista import, plotter, GL context; target <= 2 s) and
+  the later ones (median; target <= 0.4 s), and any VTK warning printed.
+- ``descriptors``: the shape analysis (facets, principal moments, convex-hull deficit) and the
+  whole descriptor set at 10,242 and 163,842 vertices.  Baseline: trimesh's implementation of
+  each piece (``Trimesh.facets``, ``principal_inertia_components``, ``convex_hull.volume``).
+- ``vtu``: ``write_vtu`` of a 10,242-vertex mesh with final.vtu's fields, raw binary (the
+  snapshots) against meshio's zlib compression (final.vtu, the sweep's meshes).
 """
 from __future__ import annotations
 
@@ -544,34 +549,127 @@ def case_templates(repeat):
             "ratio": b["build_s"] / b["cached"]["median_s"], "target_s": None, "by_vertices": rows, "notes": notes}
 
 
+_RENDER_PROBE = r"""
+import json, sys, time
+import numpy as np
+from relax.mesh import geometry as geo
+from shapes.templates import make_template
+t = make_template("icosahedron", n_vertices=2562)
+v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+H = geo.mean_curvature(v, f)
+out = sys.argv[1]
+t0 = time.perf_counter()
+from relax.viz.render import render_field
+render_field(out + "/first.png", v, f, H, label="H (1/R)", title="first", cmap="coolwarm")
+first = time.perf_counter() - t0
+later = []
+for k in range(int(sys.argv[2])):
+    t0 = time.perf_counter()
+    render_field(out + f"/p{k}.png", v, f, H * (1 + 0.01 * k), label="H (1/R)", title="again", cmap="coolwarm")
+    later.append(time.perf_counter() - t0)
+print(json.dumps({"first": first, "later": later}))
+"""
+
+
 def case_render(repeat):
+    """First picture of a fresh process (pyvista import, plotter, GL context) and the later ones."""
+    reps = max(3, repeat // 2)
+    firsts, later, stderr = [], [], ""
+    with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
+        for k in range(reps + 1):                                   # the first process warms the disk caches
+            d = Path(tmp) / str(k)
+            d.mkdir()
+            p = subprocess.run([sys.executable, "-c", _RENDER_PROBE, str(d), str(max(5, repeat))],
+                               capture_output=True, text=True, env=dict(os.environ), check=True)
+            stderr += p.stderr
+            if k:
+                got = json.loads(p.stdout.strip().splitlines()[-1])
+                firsts.append(got["first"])
+                later += got["later"]
+    warn = [ln for ln in stderr.splitlines() if "WARN" in ln or "X server" in ln]
+    return {"case": "render", "what": "render_field of H on the 2,562-vertex icosahedron (900 x 800), plotter reused",
+            "ours": _summary_stats(later), "target_s": 0.4, "first": _summary_stats(firsts), "target_first_s": 2.0,
+            "warnings": warn,
+            "notes": [f"first picture of a process (pyvista import, plotter, GL context): median "
+                      f"{statistics.median(firsts):.2f} s of {reps} processes (target <= 2 s); later ones "
+                      f"{statistics.median(later):.3f} s (target <= 0.4 s); VTK warnings printed: {len(warn)}"]}
+
+
+def case_descriptors(repeat):
+    """The shape analysis at 10,242 and 163,842 vertices: ours against trimesh's implementation of each piece."""
+    import trimesh
+    from scipy.spatial import ConvexHull
+
     from relax.mesh import geometry as geo
+    from relax.mesh.descriptors import facet_groups, hull_deficit, principal_inertia, shape_descriptors
     from shapes.templates import make_template
 
-    t = make_template("icosahedron", n_vertices=2562)
-    v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
-    H = geo.mean_curvature(v, f)
-    with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
-        t0 = time.perf_counter()
-        from relax.viz.render import render_field
+    reps = max(3, repeat // 2)
+    rows, notes = {}, []
+    for name, n in (("icosahedron", 10242), ("sphere", 10242), ("icosahedron", 163842), ("sphere", 163842)):
+        t = make_template(name, n_vertices=n)
+        v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
 
-        render_field(Path(tmp) / "first.png", v, f, H, label="H (1/R)", title="first", cmap="coolwarm")
-        first = time.perf_counter() - t0
-        k = [0]
+        def tm():
+            return trimesh.Trimesh(v, f, process=False)
 
-        def again():
+        parts = {
+            "descriptors_cheap": lambda: shape_descriptors(v, f, analysis=False),
+            "descriptors_full": lambda: shape_descriptors(v, f),
+            "facets_ours": lambda: facet_groups(v, f),
+            "facets_trimesh": lambda: tm().facets,
+            "inertia_ours": lambda: principal_inertia(v, f),
+            "inertia_trimesh": lambda: tm().principal_inertia_components,
+            "hull_ours": lambda: hull_deficit(v, f),
+            "hull_qhull": lambda: 1 - geo.enclosed_volume(v, f) / ConvexHull(v).volume,
+            "hull_trimesh": lambda: 1 - tm().volume / tm().convex_hull.volume,
+        }
+        got = {k: _times(fn, reps)["median_s"] for k, fn in parts.items()}
+        rows[f"{name}{n}"] = got
+        notes.append(f"{name} {n:6d} v: descriptors {got['descriptors_cheap'] * 1e3:.0f} ms cheap, "
+                     f"{got['descriptors_full'] * 1e3:.0f} ms with the analysis; facets {got['facets_ours'] * 1e3:.0f} "
+                     f"ms (trimesh {got['facets_trimesh'] * 1e3:.0f}); moments {got['inertia_ours'] * 1e3:.0f} ms "
+                     f"(trimesh {got['inertia_trimesh'] * 1e3:.0f}); hull deficit {got['hull_ours'] * 1e3:.0f} ms "
+                     f"(qhull {got['hull_qhull'] * 1e3:.0f}, trimesh {got['hull_trimesh'] * 1e3:.0f})")
+    r = rows["icosahedron10242"]
+    base = r["facets_trimesh"] + r["inertia_trimesh"] + r["hull_trimesh"]
+    ours = r["facets_ours"] + r["inertia_ours"] + r["hull_ours"]
+    return {"case": "descriptors", "what": "shape analysis (facets, moments, hull deficit), icosahedron 10,242 v",
+            "ours": {"median_s": ours, "min_s": ours, "max_s": ours, "runs": reps},
+            "baseline": {"median_s": base, "min_s": base, "max_s": base, "runs": reps},
+            "baseline_what": "trimesh: Trimesh.facets, principal_inertia_components, convex_hull.volume",
+            "ratio": base / ours, "target_s": None, "by_mesh": rows, "notes": notes}
+
+
+def case_vtu(repeat):
+    """Writing a 10,242-vertex .vtu with the final.vtu fields: meshio zlib (final, sweep meshes) and raw (snapshots)."""
+    from relax.io import write_vtu
+    from relax.stress import solve_stress
+    from relax.viz.fields import surface_fields
+    from shapes.templates import make_template
+
+    v, f, d, dv = make_template("icosahedron", n_vertices=10242).arrays()
+    data = surface_fields(v, f, solve_stress(v, f, d, dv), dv, d)
+    k = [0]
+    with tempfile.TemporaryDirectory(prefix="bench_vtu_") as tmp:
+        def write(compress):
             k[0] += 1
-            render_field(Path(tmp) / f"p{k[0]}.png", v, f, H, label="H (1/R)", title="again", cmap="coolwarm")
+            return write_vtu(Path(tmp) / f"m{k[0]}.vtu", v, f, data, compress=compress)
 
-        t_again = _times(again, max(5, repeat), warmup=0)
-    return {"case": "render", "what": f"final.png-like render of H on {len(v)} vertices (900 x 800), window reused",
-            "ours": t_again, "target_s": 1.0, "first_s": first,
-            "notes": [f"first picture of the process (VTK import, GL context, shaders): {first:.2f} s"]}
+        zlib = _times(lambda: write(True), max(5, repeat))
+        raw = _times(lambda: write(False), max(5, repeat))
+        sizes = (write(True).stat().st_size, write(False).stat().st_size)
+    return {"case": "vtu", "what": "write_vtu, 10,242 vertices, 6 point-data fields, raw binary (snapshots)",
+            "ours": raw, "baseline": zlib, "baseline_what": "the same through meshio's zlib compression (final.vtu)",
+            "ratio": zlib["median_s"] / raw["median_s"], "target_s": None, "bytes": {"zlib": sizes[0], "raw": sizes[1]},
+            "notes": [f"zlib {zlib['median_s'] * 1e3:.1f} ms, {sizes[0] / 1e6:.2f} MB; raw {raw['median_s'] * 1e3:.1f} "
+                      f"ms, {sizes[1] / 1e6:.2f} MB"]}
 
 
 CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k,
          "relax10k": case_relax10k, "relax2562": case_relax2562, "import": case_import,
          "startup": case_startup, "templates": case_templates, "render": case_render,
+         "descriptors": case_descriptors, "vtu": case_vtu,
          "process2562": case_process2562, "process10242": case_process10242}
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .meshio_io import read_pvd, read_vtu
 
-__all__ = ["Frame", "read_series", "read_series_csv", "series_csv", "SERIES_COLUMNS"]
+__all__ = ["Frame", "read_series", "read_series_csv", "series_csv", "csv_float", "SERIES_COLUMNS"]
 
 #: columns of a series' sidecar CSV: the step (an integer, the PVD's timestep), the name of the
 #: parameter that moves along the series and its value, the energy (kappa), a status word
@@ -62,7 +62,8 @@ class Frame:
         return v, f, pdata
 
 
-def _number(x):
+def csv_float(x):
+    """A CSV cell as a float (NaN when empty or not a number)."""
     try:
         return float(x)
     except (TypeError, ValueError):
@@ -105,7 +106,7 @@ def read_series(pvd):
         step = int(round(t))
         r = rows.get(step)
         if r is not None:
-            frames.append(Frame(step, path, r["parameter"], _number(r["value"]), _number(r["E"]), r["status"]))
+            frames.append(Frame(step, path, r["parameter"], csv_float(r["value"]), csv_float(r["E"]), r["status"]))
         elif side.is_file():
             frames.append(Frame(step, path))
         else:

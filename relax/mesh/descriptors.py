@@ -20,17 +20,16 @@ The shape analysis (``analysis=True``, the default of :func:`shape_descriptors`)
 - ``facet_count``, ``facet_fraction``: the facets (:func:`facet_groups`: groups of adjacent,
   coplanar faces, coplanar meaning that the normals of two neighbours turn by less than
   :data:`FACET_CURVATURE` / R per unit distance between their centroids, kept when a group holds
-  more than :data:`FACET_MIN_AREA` of the area), their number and their share of the area.  The
-  grouping is trimesh's ``Trimesh.facets`` (coplanar face groups, the same groups on our
-  templates, ``tests/test_descriptors.py``) with a tolerance that does not depend on the mesh:
-  trimesh's compares the bend radius with the faces' own span, so a finely meshed sphere becomes
-  one big facet (163,842 vertices);
+  more than :data:`FACET_MIN_AREA` of the area), their number and their share of the area: the
+  coplanar face groups of trimesh's ``Trimesh.facets``, with a tolerance in 1/R that does not
+  depend on the mesh (trimesh's compares the bend radius with the faces' own span, which shrinks
+  as the mesh is refined);
 - ``hull_deficit``: 1 - V / V_hull, the volume missing from the convex hull (0 for a convex shape);
 - ``inertia_1 <= inertia_2 <= inertia_3``: the principal moments of inertia of the enclosed
   volume at uniform density, in units of V R^2 (2/5 each for the ball).
 
-On the templates: the rounded icosahedron has 20 facets (about 39 % of its area), the platelet 2
-(its hexagons; the flat side strips are narrower than an edge), the sphere none.
+The rounded icosahedron template has 20 facets, the platelet 2 (its hexagons; its flat side
+strips are narrower than an edge), the sphere none (``tests/test_descriptors.py``).
 
 :func:`classify_shape` turns them into a family name with the thresholds in
 :data:`FAMILY_THRESHOLDS` (documented there), and :func:`left_family` tells

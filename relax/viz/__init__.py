@@ -1,7 +1,8 @@
 """Layer 5: pictures.
 
 - :mod:`.plots` — matplotlib figures (phase diagram, critical sizes, Delta-gamma)
-- :mod:`.render` — off-screen renders of fields on surfaces (VTK, one window reused per process)
-- :mod:`.colormaps` — the renders' colour maps as tables (no matplotlib needed)
+- :mod:`.render` — off-screen pictures and movies of fields on surfaces (pyvista, one plotter per process)
+- :mod:`.folders` — what ``droplet-relax render PATH`` draws of a run, branch, sweep or mesh file
+- :mod:`.gallery` — the relaxed phase diagram drawn with its shapes
 - :mod:`.fields` — per-vertex fields (H, K, sigma, ...) for renders and VTU files
 """

@@ -18,16 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.series import csv_float
+
 __all__ = ["plot_gallery", "gallery_cells", "write_gallery"]
 
 log = logging.getLogger(__name__)
-
-
-def _float(x):
-    try:
-        return float(x)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def gallery_cells(folder, every_template=False):
@@ -46,14 +41,14 @@ def gallery_cells(folder, every_template=False):
     with open(folder / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     meta = json.loads((folder / "sweep.json").read_text()) if (folder / "sweep.json").is_file() else {}
-    rs = [float(x) for x in meta.get("r", sorted({_float(r["r"]) for r in rows}))]
-    gammas = [float(x) for x in meta.get("gamma", sorted({_float(r["gamma"]) for r in rows}))]
+    rs = [float(x) for x in meta.get("r", sorted({csv_float(r["r"]) for r in rows}))]
+    gammas = [float(x) for x in meta.get("gamma", sorted({csv_float(r["gamma"]) for r in rows}))]
     cells = {}
     for r in rows:
         mesh = folder / "meshes" / f"{r['template']}_{int(r['point']):04d}.vtu"
         item = {"template": r["template"], "status": r["status"], "class": r["class"],
-                "E": _float(r["E_extrapolated"]), "mesh": mesh if mesh.is_file() else None}
-        cells.setdefault((_float(r["r"]), _float(r["gamma"])), []).append(item)
+                "E": csv_float(r["E_extrapolated"]), "mesh": mesh if mesh.is_file() else None}
+        cells.setdefault((csv_float(r["r"]), csv_float(r["gamma"])), []).append(item)
     if not every_template:
         for key, items in cells.items():
             best = [i for i in items if i["status"] == "minimum" and math.isfinite(i["E"])]

@@ -121,7 +121,7 @@ class Snapshots:
         self._faces = faces
         self.write(0, vertices, faces, dv, energy=energy, gnorm=math.nan, status="initial")
 
-    def __call__(self, info, defect_vertices=None):
+    def __call__(self, info):
         """The relaxer's callback ``info``: a frame when one is due or at a phase event."""
         it = int(info["iteration"])
         event = (self._phase is not None and info["phase"] != self._phase) or (
@@ -132,8 +132,8 @@ class Snapshots:
         P = info["physical"]()
         if P is None:
             return False
-        return self.write(it, P, info["faces"], info.get("defect_vertices", defect_vertices), energy=info["energy"],
-                          gnorm=info["gnorm"], status=info["phase"])
+        return self.write(it, P, info["faces"], info["defect_vertices"], energy=info["energy"], gnorm=info["gnorm"],
+                          status=info["phase"])
 
     def last(self, res):
         """The final shape of ``res`` (a RelaxResult) as the last frame, titled with its status."""
