@@ -120,7 +120,8 @@ def plot_gallery(folder, path, *, every_template=False, thumb=220, view=None):
     with matplotlib.rc_context(STYLE):
         fig = _new_figure(1.0)
         w_in = 0.75 * per
-        fig.set_size_inches(0.9 + w_in * len(rs), 0.7 + 0.85 * len(gammas))
+        width = 0.9 + w_in * len(rs)
+        fig.set_size_inches(max(width, 3.4), 0.8 + 0.85 * len(gammas))
         axes = fig.subplots(len(gammas), len(rs), squeeze=False)
         for i, g in enumerate(reversed(gammas)):
             for j, r in enumerate(rs):
@@ -153,7 +154,8 @@ def plot_gallery(folder, path, *, every_template=False, thumb=220, view=None):
                     ax.set_ylabel(f"Γ = {g:.3g}")
         fig.colorbar(ScalarMappable(Normalize(-lim, lim), cmap="coolwarm"), ax=axes, shrink=0.6, label="H (1/R)")
         what = "every template's end state" if every_template else "lowest certified minimum"
-        fig.suptitle(f"Relaxed shapes: {what} at each (r, Γ)" + (f", Π = {pi:g} (grey: the wall)" if pi > 0 else ""))
+        title = f"Relaxed shapes: {what} at each (r, Γ)" + (f", Π = {pi:g} (grey: the wall)" if pi > 0 else "")
+        fig.suptitle(title if width > 5.5 else title.replace(": ", ":\n", 1))
         return save_figure(fig, path)
 
 
