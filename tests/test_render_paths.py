@@ -75,8 +75,10 @@ def test_bad_requests_are_one_line_errors(run_folder, tmp_path, capsys):
     assert "not a run folder" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main([str(run_folder), "--camera", "0,0,0"])
-    with pytest.raises(SystemExit):
-        cli.main([str(run_folder), "--movie", "x.avi"])
+    capsys.readouterr()
+    assert cli.main([str(run_folder), "--movie", "x.avi"]) == 2
+    assert "--movie must end in .gif or .mp4" in capsys.readouterr().err
+    assert cli.main([]) == 2
 
 
 def _branch(folder, with_csv=True):

@@ -86,16 +86,20 @@ def _templates(args):
 
 def main(argv=None, prog=None):
     args = build_parser(prog).parse_args(argv)
+    bad = None
+    if args.path is None and args.out is None:
+        bad = "give a PATH to draw, or --out DIR for the template pictures"
+    elif args.path is None and args.vertices <= 0:
+        bad = f"--vertices must be positive, got {args.vertices}"
+    elif not args.fps > 0:
+        bad = f"--fps must be > 0, got {args.fps}"
+    elif args.movie is not None and args.movie.suffix.lower() not in (".gif", ".mp4"):
+        bad = f"--movie must end in .gif or .mp4, got {args.movie}"
+    if bad:
+        print(f"error: {bad}", file=sys.stderr)
+        return 2
     if args.path is None:
-        if args.out is None:
-            raise SystemExit("error: give a PATH to draw, or --out DIR for the template pictures")
-        if args.vertices <= 0:
-            raise SystemExit(f"error: --vertices must be positive, got {args.vertices}")
         return _templates(args)
-    if not args.fps > 0:
-        raise SystemExit(f"error: --fps must be > 0, got {args.fps}")
-    if args.movie is not None and args.movie.suffix.lower() not in (".gif", ".mp4"):
-        raise SystemExit(f"error: --movie must end in .gif or .mp4, got {args.movie}")
     from relax.mesh import MeshError
     from relax.viz.folders import PathError, render_path
 
