@@ -52,9 +52,12 @@ def test_quick_job_end_to_end(tmp_path):
     for needle in ("## 4. The relaxed phase diagram", "Where resolution stops it", "Agreement on certified minima",
                    "Closing note", "vertex budget"):
         assert needle in text
-    for f in ("sweep/relaxed_phase.png", "sweep/relaxed_gain.png", "sweep/report.md", "table1.md", "job.json"):
+    for f in ("sweep/relaxed_phase.png", "sweep/relaxed_gain.png", "sweep/gallery.png", "sweep/report.md",
+              "table1.md", "job.json"):
         assert (out / f).exists(), f
+    assert "](sweep/gallery.png)" in text and "](gallery.png)" in (out / "sweep" / "report.md").read_text()
     assert "Substituting" not in r.stderr
+    assert "bad X server" not in r.stderr and "WARN" not in r.stderr, r.stderr
 
 
 def test_job_report_is_the_prose_of_its_saved_analysis(tmp_path):
@@ -80,7 +83,7 @@ def test_job_report_is_the_prose_of_its_saved_analysis(tmp_path):
              "ours_paper": {"window": [0.03, 0.1], "r_peak": 24.0},
              "delta_gamma": {"R_um": [1.0, 10.0], "mN_per_m": [0.87, 0.13], "upsilon": 3.6, "pi": 6.7e-9}}
     a = summarise(sweep_b(tmp_path))
-    j = JobAnalysis(out="out/quick", quick=True, settings=asdict(settings(True)), seconds=120.0,
+    j = JobAnalysis(out="out/quick", quick=True, settings=settings(True).record(), seconds=120.0,
                     stages={"Table 1": 40.0, "relaxed diagram sweep": 60.0}, reused=["Table 1"], table1=t1,
                     fixed=fixed, sweeps={"main": SweepRun(folder="sweep", wall=60.0, computed=18, analysis=a)},
                     paper_point=PaperPoint(parameters=dict(RELAX_POINT), sweep="main", point=2, renders=["sphere"]))

@@ -208,7 +208,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
     callback : callable, optional
         ``callback(info) -> bool`` after every unit of work; ``info`` has
         ``iteration, energy, gnorm, seconds, status, phase`` and the callables
-        ``checkpoint()`` and ``physical()``, and ``faces``.  Returning True
+        ``checkpoint()`` and ``physical()``, and ``faces`` and ``defect_vertices``.  Returning True
         stops the run with status ``interrupted``.
     phi : float, optional
         Fixed screening flux (default: the optimal one at every shape).
@@ -255,7 +255,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         if callback is not None:
             info = {"iteration": run.ctl.nit, "energy": run.lstate.f, "gnorm": run.gnorm(), "seconds": elapsed(),
                     "status": status, "phase": run.ctl.phase, "checkpoint": lambda: run.state(elapsed()),
-                    "physical": run.physical, "faces": run.faces}
+                    "physical": run.physical, "faces": run.faces, "defect_vertices": run.dv}
             if callback(info) and status is None:
                 status, message = END_STATUS["stop_requested"], "stopped by request; resume from the checkpoint"
     return _result(run, status, message, elapsed())

@@ -242,6 +242,9 @@ def _gain_caption(a):
 #: function of the analysis).
 SWEEP_FIGURES = (
     ("relaxed_phase.png", "relaxed phase diagram", _phase_caption),
+    ("gallery.png", "the lowest certified minimum at each point",
+     "the shape of the lowest certified minimum at each grid point (the cell's colour in the diagram above), "
+     "coloured by H on one scale shared by all thumbnails; the wall is drawn where Π > 0."),
     ("relaxed_gain.png", "relaxed minus fixed", _gain_caption),
 )
 

@@ -161,5 +161,8 @@ def write_report(out, tables=None, table_label=None, wall_seconds=None, title=No
     a.save(out / ANALYSIS)
     plot_relaxed_phase(a, out / "relaxed_phase.png")
     plot_relaxed_gain(a, out / "relaxed_gain.png")
+    from ..viz.gallery import write_gallery
+
+    write_gallery(out)      # gallery.png (logged, not raised, when it cannot be drawn)
     (out / "report.md").write_text(sweep_markdown(a, title))
     return a

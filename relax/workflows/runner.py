@@ -7,8 +7,10 @@ A run folder holds
   ``checkpoint_every`` iterations and when the run is stopped (SIGINT/SIGTERM),
   the one it replaces kept as ``checkpoint.prev.npz`` (a resume whose newest
   checkpoint cannot be read warns and starts from that one);
-- ``snapshots/step_NNNNNN.vtu`` and ``trajectory.pvd``: the shape every
-  ``snapshot_every`` iterations (ParaView opens the .pvd as a time series);
+- ``snapshots/step_NNNNNN.vtu``, ``trajectory.pvd`` and ``trajectory.csv``: the shape on a
+  geometric schedule of about ``movie_frames`` frames, at phase events and at the end, with H
+  and sigma2 (:mod:`relax.workflows.snapshots`; ParaView opens the .pvd as a time series,
+  ``droplet-relax render`` makes it a movie);
 - at the end, whatever the status: ``final.vtu`` (point data H, K, sigma,
   sigma2, area, defect_charge), ``final.png`` (off-screen render coloured by
   H) and ``summary.json`` (parameters, every term initial and final, Phi*,
@@ -40,7 +42,7 @@ from ..mesh import geometry as geo
 from ..mesh.defects import Defects
 from ..energy.total import Parameters
 from ..io.checkpoint import CheckpointError, load_latest_checkpoint, previous_path, save_checkpoint
-from ..io.meshio_io import atomic_write_text, to_json, write_json, write_pvd, write_vtu
+from ..io.meshio_io import atomic_write_text, to_json, write_json, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
 from ..options import REQUIRED, OptionError, from_mapping, option, read_config, split_sections, to_mapping, validate
 from ..options.provenance import provenance
@@ -81,8 +83,13 @@ class RunConfig:
         A closed mesh file and its defect file instead of a template.
     core : float
         Defect core size (R; 0: point charges).
-    checkpoint_every, snapshot_every : int
-        Iterations between checkpoints and between trajectory snapshots.
+    checkpoint_every : int
+        Iterations between checkpoints.
+    snapshot_every : int
+        Most iterations between two trajectory snapshots.
+    movie_frames : int
+        About how many snapshots a run's trajectory gets (a geometric schedule over ``max_iter``,
+        :mod:`relax.workflows.snapshots`).
     progress_seconds : float
         Seconds between progress lines (log level INFO).
     render : bool
@@ -104,6 +111,7 @@ class RunConfig:
     core: float = option(DEFAULT_CORE, "float", low=0.0, unit="R")
     checkpoint_every: int = option(50, "int", low=1)
     snapshot_every: int = option(100, "int", low=1)
+    movie_frames: int = option(24, "int", low=1)
     progress_seconds: float = option(5.0, "float", low=0.0)
     render: bool = option(True, "bool")
     relax: RelaxOptions = option(None, "options", factory=RelaxOptions)
@@ -368,19 +376,12 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
                 log.warning("stress fields not written: %s", exc)
         return surface_fields(v, f, st, dv, prep.defects)
 
-    pvd_entries = []
-    pvd_path = out / "trajectory.pvd"
-    if resume and pvd_path.exists():
-        import re
+    from .snapshots import Snapshots
 
-        pvd_entries = [(float(t), n) for t, n in
-                       re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', pvd_path.read_text())]
+    snaps = Snapshots(out, prep.defects, movie_frames=config.movie_frames, max_iter=config.relax.max_iter,
+                      snapshot_every=config.snapshot_every, resume=resume)
     if not resume:
-        name = "snapshots/step_000000.vtu"
-        write_vtu(out / name, prep.vertices, prep.faces, {"H": geo.mean_curvature(prep.vertices, prep.faces)},
-                  overwrite=True)
-        pvd_entries.append((0, name))
-        write_pvd(pvd_path, pvd_entries)
+        snaps.first(prep.vertices, prep.faces, prep.defect_vertices)
     stop = {"flag": False}
 
     def on_signal(signum, frame):
@@ -401,12 +402,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             log.info("iter %6d  E = %.10g  force density = %.3g  (%.0f s)", it, info["energy"], info["gnorm"],
                      info["seconds"])
         want_stop = stop["flag"] or (stop_after is not None and it >= stop_after)
-        if it > 0 and it % config.snapshot_every == 0 and (not pvd_entries or pvd_entries[-1][0] != it):
-            P = info["physical"]()
-            name = f"snapshots/step_{it:06d}.vtu"
-            write_vtu(out / name, P, info["faces"], {"H": geo.mean_curvature(P, info["faces"])}, overwrite=True)
-            pvd_entries.append((it, name))
-            write_pvd(pvd_path, pvd_entries)
+        snaps(info)
         if want_stop or (it > 0 and it % config.checkpoint_every == 0):
             save_checkpoint(ck, info["checkpoint"](), prep.fingerprint)
         return want_stop
@@ -417,6 +413,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+    snaps.last(res)
     _write_outputs(prep, res, out, fields_fn)
     if res.status != "interrupted" and ck.exists():
         os.replace(ck, out / "checkpoint.final.npz")

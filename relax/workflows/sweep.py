@@ -38,7 +38,9 @@ is one): ``E_W_relaxed`` ... ``E_G_relaxed``, ``Phi_relaxed``; the work:
 ``mode_l`` (dominant degree of the lowest mode), ``gradient_norm`` (force
 density, κ/R³), ``volume_error``, ``left_family``; the shape descriptors of
 the last level (:func:`relax.mesh.descriptors.shape_descriptors`; its global
-``H_edge`` as ``H_edge_global``); and ``message``.
+``H_edge`` as ``H_edge_global``); ``message``; and, last, the shape analysis of the last level
+(:data:`relax.mesh.descriptors.ANALYSIS_KEYS`: ``facet_count``, ``facet_fraction``,
+``hull_deficit``, ``inertia_1`` ... ``inertia_3``).
 
 Workers (local processes or a Dask cluster) only compute and return arrays
 and numbers; the driver alone writes files, so workers need no shared disk.
@@ -67,6 +69,7 @@ from ..options import REQUIRED, OptionError, from_mapping, option, split_section
 from ..options.provenance import provenance
 from ..options.relaxer import RelaxOptions
 from ..options.resolve import ResolveOptions
+from ..mesh.descriptors import ANALYSIS_KEYS
 from shapes.names import TEMPLATE_NAMES
 
 __all__ = ["SweepConfig", "SweepError", "parse_grid", "grid_tasks", "run_task", "run_sweep", "read_results",
@@ -80,7 +83,8 @@ COLUMNS = (["point", "r", "gamma", "template", "status", "lambda_min", "E_relaxe
             "E_extrapolated", "E_error", "vertices", "vertices_fine", "H_edge", "class", "flags", "order",
             "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["Phi_fixed"] + [f"{t}_relaxed" for t in TERMS]
            + ["Phi_relaxed", "iterations", "iterations_fine", "saddles", "mode_l", "gradient_norm",
-              "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"])
+              "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"]
+           + list(ANALYSIS_KEYS))
 
 
 #: thread counts a process-pool worker starts with (unless the caller's environment sets them)
@@ -348,6 +352,8 @@ def task_row(task, row):
         out[d] = row["descriptors"][d]
     out["H_edge_global"] = row["descriptors"]["H_edge"]
     out["message"] = " ".join(str(row["message"]).split())
+    for d in ANALYSIS_KEYS:
+        out[d] = row["descriptors"][d]
     return out
 
 
