@@ -67,13 +67,15 @@ def test_sigterm_writes_a_checkpoint(tmp_path):
 
     out = tmp_path / "sig"
     script = os.path.join(os.path.dirname(__file__), "..", "scripts", "relax_shape.py")
-    proc = subprocess.Popen([sys.executable, script, "--shape", "icosahedron", "--vertices", "2562", "--r", "10",
+    # the platelet at the paper's point takes tens of iterations (the icosahedron there ends in ~20,
+    # ~2 s, so a signal sent after the first checkpoint could land in its closing certificate)
+    proc = subprocess.Popen([sys.executable, script, "--shape", "platelet", "--vertices", "2562", "--r", "10",
                              "--gamma", "0.33", "--upsilon", "4", "--eigenvalues", "21",
                              "--checkpoint-every", "1", "--out", str(out), "--no-render", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
     while not (out / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 3, stderr.decode()

@@ -413,6 +413,9 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+    if stop["flag"] and res.status != "interrupted":
+        log.warning("the run had ended (%s) before the stop request took effect; its outputs are complete",
+                    res.status)
     snaps.last(res)
     _write_outputs(prep, res, out, fields_fn)
     if res.status != "interrupted" and ck.exists():
