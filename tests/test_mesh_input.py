@@ -137,7 +137,11 @@ def test_stl_of_the_template_relaxes_to_the_templates_energy(tmp_path, ico):
     stl = _stl(tmp_path / "ico.stl", v, f)
     d = ico.defects
     write_defects(tmp_path / "ico_defects.csv", Defects(v[ico.defect_vertices], d.q, d.q_off, d.core))
-    common = dict(r=0.5, gamma=3.0, upsilon=4.0, render=False, movie_frames=4)
+    from relax.optimize import RelaxOptions
+
+    # the mesh as read is the one relaxed (no refinement: the relaxer would re-snap the sinks to their
+    # nominal directions, which the defect file, written at the template's vertices, does not carry)
+    common = dict(r=0.5, gamma=3.0, upsilon=4.0, render=False, movie_frames=4, relax=RelaxOptions(refine=False))
     res_t, s_t = run_relaxation(RunConfig(out=str(tmp_path / "template"), shape="icosahedron", vertices=642,
                                           **common), handle_signals=False)
     res_m, s_m = run_relaxation(RunConfig(out=str(tmp_path / "stl"), mesh=str(stl),

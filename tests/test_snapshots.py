@@ -44,7 +44,9 @@ def test_a_short_run_leaves_a_movie(tmp_path):
 
     t = make_template("icosahedron", n_vertices=642)
     v3, f3, p3, _ = read_vtu(frames[3].file)
-    s = solve_stress(v3, f3, t.defects, np.array(t.defect_vertices))
+    # the run's mesh (refined at the start, sinks re-snapped) and defect vertices, the same to the end here
+    assert np.array_equal(f3, res.faces)
+    s = solve_stress(v3, f3, t.defects, np.array(res.defect_vertices))
     assert p3["sigma2"] == pytest.approx(s.sigma ** 2, rel=1e-8, abs=1e-14)
 
 

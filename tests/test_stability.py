@@ -299,7 +299,7 @@ def test_icosahedron_without_stretching_escapes_the_spherical_saddle():
     res = relaxed("icosahedron", 2562, Parameters(10.0, 0.33))
     assert res.status != "minimum"
     assert res.saddles and res.saddles[0]["lambda"] < 0 and res.saddles[0]["l"] == 2 and res.saddles[0]["escaped"]
-    assert res.status in ("left_family", "unbounded", "saddle", "mesh_failure", "minimum", "marginal") and res.message
+    assert res.status in ("unbounded", "under_resolved", "saddle", "mesh_failure", "marginal") and res.message
     assert res.fun < res.saddles[0]["energy"]
 
 

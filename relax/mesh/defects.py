@@ -25,12 +25,16 @@ from __future__ import annotations
 
 import csv
 import io as _io
+import logging
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Defects", "DefectError", "read_defects", "write_defects", "snap_to_vertices"]
+__all__ = ["Defects", "DefectError", "read_defects", "write_defects", "snap_to_vertices", "resnap_sinks",
+           "core_size_field", "CORE_REACH"]
+
+log = logging.getLogger(__name__)
 
 _COLUMNS = ("x", "y", "z", "q", "q_off", "core")
 
@@ -211,3 +215,96 @@ def write_defects(path, defects: Defects):
         fh.write(",".join(_COLUMNS) + "\n")
         for row in a:
             fh.write(",".join(repr(float(x)) for x in row) + "\n")
+
+
+def resnap_sinks(defects, vertices, faces, defect_vertices):
+    """Defect vertices with every sink (``q == 0``) moved to the vertex nearest its nominal direction.
+
+    Directions are taken from the volume centroid of the mesh.  Disclinations keep their vertices;
+    if a sink would land on a vertex that another defect holds, the input is returned unchanged.
+    After a refinement the sinks, snapped on a coarser mesh up to half an edge from where the model
+    puts them, go back to their nominal points (the disclinations carry their cones and stay).
+
+    Parameters
+    ----------
+    defects : Defects
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    defect_vertices : (k,) int64
+
+    Returns
+    -------
+    (k,) int64
+    """
+    dv = np.asarray(defect_vertices, dtype=np.int64)
+    sinks = np.flatnonzero(np.asarray(defects.q) == 0)
+    if sinks.size == 0:
+        return dv
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    tv = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    centre = (tv @ (a + b + c)) / (4.0 * tv.sum())
+    out = dv.copy()
+    out[sinks] = snap_to_vertices(np.asarray(defects.positions)[sinks], V, center=centre)
+    if len(np.unique(out)) < len(out):
+        log.warning("re-snapping the sinks would put two defects on one vertex; sinks left where they were")
+        return dv
+    return out
+
+
+#: a defect's Gaussian core is resolved when every edge within CORE_REACH core radii of it is at most
+#: ``core_edge`` core radii long (the option of :func:`core_size_field`)
+CORE_REACH = 2.0
+
+
+#: beyond the core, the longest edge allowed grows by this much per unit distance (a gentle grading:
+#: abrupt size jumps make the discrete energy stiff against smooth modes across the jump)
+CORE_GRADING = 1.0
+
+
+def core_size_field(defects, core_edge, reach=CORE_REACH, grading=CORE_GRADING):
+    """A size field for :func:`relax.mesh.refine.refine_adaptive` that resolves the defect cores.
+
+    Edges within ``reach x core`` (Euclidean, R) of a defect with a core (``core > 0``) may be at
+    most ``core_edge x core`` long, and farther out at most that plus ``grading`` times the extra
+    distance (the mesh coarsens gradually away from the core); point charges (``core == 0``) add
+    nothing.
+
+    Parameters
+    ----------
+    defects : Defects
+    core_edge : float
+        Longest edge near a core, in units of the core size (0: no size field).
+
+    Returns
+    -------
+    callable or None
+        ``max_length(V, defect_vertices) -> (n,) float64`` (R; ``inf`` away from the cores), or
+        None when nothing is to be resolved.
+    """
+    core = np.asarray(defects.core, dtype=np.float64)
+    if not core_edge > 0 or not np.any(core > 0):
+        return None
+    has = np.flatnonzero(core > 0)
+
+    def max_length(V, defect_vertices):
+        from scipy.spatial import cKDTree
+
+        V = np.asarray(V, dtype=np.float64)
+        out = np.full(len(V), np.inf)
+        dv = np.asarray(defect_vertices, dtype=np.int64)
+        tree = cKDTree(V)
+        for k in has:
+            h0 = core_edge * core[k]
+            r_in = reach * core[k]
+            # beyond r_in the ramp reaches the mesh's own scale at a distance no edge there exceeds
+            r_out = r_in + max(1.0, 0.0) / grading if grading > 0 else r_in
+            near = np.asarray(tree.query_ball_point(V[dv[k]], r_out), dtype=np.int64)
+            if near.size == 0:
+                continue
+            d = np.linalg.norm(V[near] - V[dv[k]], axis=1)
+            np.minimum.at(out, near, h0 + grading * np.maximum(d - r_in, 0.0))
+        return out
+
+    return max_length

@@ -647,35 +647,47 @@ def _budgeted_marks(face_edge, per_edge, over, room):
     return best
 
 
+def _over_target(res, target, max_length, V, prot):
+    """``(over, badness)`` per edge: the edges to split (``|H| x edge > target`` or longer than the
+    size field allows) and how far over they are (``max(per_edge / target, length / allowed)``)."""
+    bad = res.per_edge / target
+    if max_length is not None:
+        allowed = np.asarray(max_length(V, prot), dtype=np.float64)
+        la = np.minimum(allowed[res.edges[:, 0]], allowed[res.edges[:, 1]])
+        bad = np.maximum(bad, res.lengths / la)
+    return bad > 1.0, bad
+
+
 def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices, coarsen_below=None,
                     coarsen_max_edge=None, min_angle_deg=20.0, wall_z=None, wall_tol=1e-9,
-                    keep_volume=True, flip=True, smoothing_iterations=0, max_passes=20):
+                    keep_volume=True, flip=True, smoothing_iterations=0, max_passes=20, max_length=None,
+                    stall_passes=2):
     """Split edges until ``max(|H_i|, |H_j|) |x_i - x_j| <= target`` everywhere, within a vertex budget.
 
     1. optionally coarsen where flat (:func:`coarsen_flat` with ``below =
        coarsen_below``), which frees budget and never touches a protected vertex;
-    2. repeat: compute the per-edge metric (:func:`resolution_metric`); stop if
-       every edge meets the target; split every edge above it at once
-       (:func:`split_edges`, surface-following points) together with the third
-       edge of any face that would have two split edges (red closure: faces
-       are bisected or cut 1-to-4, never the worse two-edge pattern), the worst
-       edges first if the budget allows only some; Delaunay flips
-       (:func:`relax.mesh.remesh.flip_edges`); optionally a little tangential
+    2. repeat: compute the per-edge metric (:func:`resolution_metric`) and, with
+       ``max_length``, the size field; stop if every edge meets both; split every
+       edge above them at once (:func:`split_edges`, surface-following points)
+       together with the third edge of any face that would have two split edges
+       (red closure: faces are bisected or cut 1-to-4, never the worse two-edge
+       pattern), the worst edges first if the budget allows only some; Delaunay
+       flips (:func:`relax.mesh.remesh.flip_edges`); optionally a little tangential
        smoothing (:func:`relax.mesh.remesh.tangential_smoothing`, protected
        vertices fixed, wall vertices on the wall);
     3. with ``keep_volume``, restore the input volume by the similarity of
        :func:`restore_volume`.
 
     The run stops when the target is met (``reached=True``), when the budget
-    is spent, after ``max_passes`` passes, or when the largest metric has not
-    gone below its best for two passes (refinement is not converging); the
-    vertex count never exceeds ``max_vertices``.  A crease that splits keep
-    sharp (the contact line on a wall, whose edges get plain midpoints) has
-    |H| growing like 1/edge and never meets the target: the no-progress rule
-    or the budget ends it.  Off the wall the surface-following points round
-    creases of the input off: the refinement interpolates a smooth surface
-    through the input vertices, it does not keep sharp features, and it
-    cannot add detail the input lacks (relax again after refining).
+    is spent, after ``max_passes`` passes, or when the worst edge has not gone
+    below its best for ``stall_passes`` passes (refinement is not converging); the vertex
+    count never exceeds ``max_vertices``.  A crease that splits keep sharp (the
+    contact line on a wall, whose edges get plain midpoints) has |H| growing like
+    1/edge and never meets the target: the no-progress rule or the budget ends
+    it.  Off the wall the surface-following points round creases of the input
+    off: the refinement interpolates a smooth surface through the input
+    vertices, it does not keep sharp features, and it cannot add detail the
+    input lacks (relax again after refining).
 
     Parameters
     ----------
@@ -704,14 +716,22 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
     flip : bool
         Delaunay flips after each pass.
     smoothing_iterations : int
-        Tangential smoothing iterations after each pass (0: none).  Smoothing
-        moves unprotected vertices off the surface at second order in the
-        step and evens out vertex areas, against the grading; hence off by default.
+        Tangential smoothing iterations after each pass (0: none); off by default
+        (smoothing evens out vertex areas, against the grading).
     max_passes : int
+    stall_passes : int
+        Passes without a new best worst edge after which refinement is not converging (a crease).
+    max_length : callable, optional
+        A size field: ``max_length(V, protected) -> (n,) float64``, the longest
+        edge allowed at each vertex (R; ``inf`` where free), evaluated on the
+        current mesh at every pass (``protected``: the current indices of the
+        protected vertices).  An edge is also split when it is longer than the
+        smaller value of its two ends (e.g. :func:`relax.mesh.defects.core_size_field`).
 
     Returns
     -------
     RefineResult
+        ``reached``: both the target and the size field are met.
     """
     V0, F0 = _arrays(vertices, faces)
     n0 = len(V0)
@@ -724,48 +744,60 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
     before = resolution_metric(V0, F0)
     V, F = V0, F0
     o2n = np.arange(n0, dtype=np.int64)
-    n_split = n_col = n_flip = 0
+    n_col = n_flip = 0
     if coarsen_below is not None:
         V, F, o2n, n_col, n_flip = coarsen_flat(V, F, prot, below=coarsen_below, max_edge=coarsen_max_edge,
                                                 min_angle_deg=min_angle_deg, wall_z=wall_z, wall_tol=wall_tol)
     p = o2n[prot]
-    passes = 0
-    why = None
+    V, F, res, counts, passes, why, met = _split_passes(V, F, V0, F0, before, p, target, budget, max_passes,
+                                                        max_length, flip, smoothing_iterations, wall_z, wall_tol,
+                                                        stall_passes)
+    if V is V0:
+        V = V0.copy()
+    out = _finish(V0, F0, V, F, p, o2n, (counts[0], n_col, n_flip + counts[1]), passes, target, before,
+                  keep_volume, wall_z, why, after=res)
+    if max_length is not None and not met:
+        from dataclasses import replace
+
+        out = replace(out, reached=False)
+    return out
+
+
+def _split_passes(V, F, V0, F0, before, p, target, budget, max_passes, max_length, flip, smoothing, wall_z,
+                  wall_tol, stall_passes):
+    """The split passes of :func:`refine_adaptive`: ``(V, F, metric, (splits, flips), passes, why, met)``."""
+    n_split = n_flip = passes = 0
     best, worse = np.inf, 0
     while True:
         res = before if (V is V0 and F is F0) else resolution_metric(V, F)
-        over = res.per_edge > target
+        over, bad = _over_target(res, target, max_length, V, p)
+        worst = float(bad.max()) if len(bad) else 0.0
         if not over.any():
-            why = "reached H_edge {after:.3g} <= %.3g with {n} vertices" % target
-            break
+            return V, F, res, (n_split, n_flip), passes, \
+                "reached H_edge {after:.3g} <= %.3g with {n} vertices" % target, True
         if passes >= max_passes:
             why = "stopped after %d passes: H_edge {after:.3g} > %.3g with {n} vertices" % (passes, target)
-            break
+            return V, F, res, (n_split, n_flip), passes, why, False
         room = budget - len(V)
         if room <= 0:
-            why = ("vertex budget %d spent: H_edge {after:.3g} > %.3g" % (budget, target))
-            break
-        if res.H_edge_local < best:
-            best, worse = res.H_edge_local, 0
+            why = "vertex budget %d spent: H_edge {after:.3g} > %.3g" % (budget, target)
+            return V, F, res, (n_split, n_flip), passes, why, False
+        if worst < best:
+            best, worse = worst, 0
         else:
             worse += 1
-            if worse >= 2:
-                why = ("not converging: H_edge {after:.3g} > %.3g and not below its best (%.3g) for two "
-                       "passes, with {n} vertices (a crease or a kink of the input?)" % (target, best))
-                break
-        mark = _budgeted_marks(res.face_edge, res.per_edge, over, room)
+            if worse >= stall_passes:
+                why = ("not converging: H_edge {after:.3g} > %.3g and not below its best for %d "
+                       "passes, with {n} vertices (a crease or a kink of the input?)" % (target, stall_passes))
+                return V, F, res, (n_split, n_flip), passes, why, False
+        mark = _budgeted_marks(res.face_edge, bad, over, room)
         V, F = _split_with(V, F, res.edges, res.face_edge, mark, True, wall_z, wall_tol)
         n_split += int(mark.sum())
         passes += 1
         if flip:
             F, nf = flip_edges(V, F)
             n_flip += int(nf)
-        if smoothing_iterations > 0:
+        if smoothing > 0:
             fixed = np.zeros(len(V), bool)
             fixed[p] = True
-            V = tangential_smoothing(V, F, smoothing_iterations, fixed_mask=fixed,
-                                     wall_z=wall_z, wall_tol=wall_tol)
-    if V is V0:
-        V = V0.copy()
-    return _finish(V0, F0, V, F, p, o2n, (n_split, n_col, n_flip), passes, target, before,
-                   keep_volume, wall_z, why, after=res)
+            V = tangential_smoothing(V, F, smoothing, fixed_mask=fixed, wall_z=wall_z, wall_tol=wall_tol)

@@ -871,7 +871,7 @@ class UpkeepResult:
 
 def upkeep(vertices, faces, protected, target_length, *, min_factor=0.5, max_factor=1.6,
            smoothing_iterations=3, wall_z=None, wall_tol=1e-9, smooth_points=True,
-           flip_passes=20, flip_margin=1e-3, max_fold_deg=60.0, min_normal_dot=0.5):
+           flip_passes=20, flip_margin=1e-3, max_fold_deg=60.0, min_normal_dot=0.5, weighting="area"):
     """One round of mesh upkeep: split, collapse, flip, smooth, flip.
 
     1. split edges longer than ``max_factor * target_length``;
@@ -900,6 +900,8 @@ def upkeep(vertices, faces, protected, target_length, *, min_factor=0.5, max_fac
         (``smooth`` of :func:`split_long_edges`, :func:`collapse_short_edges`).
     flip_passes, flip_margin, max_fold_deg, min_normal_dot
         Passed to the individual operations.
+    weighting : {"area", "uniform"}
+        Of the smoothing (:func:`tangential_smoothing`): ``"uniform"`` keeps a graded mesh graded.
 
     Returns
     -------
@@ -923,7 +925,7 @@ def upkeep(vertices, faces, protected, target_length, *, min_factor=0.5, max_fac
     new_prot = o2n[prot]
     if smoothing_iterations > 0:
         V = tangential_smoothing(V, F, smoothing_iterations, protected=new_prot,
-                                 wall_z=wall_z, wall_tol=wall_tol)
+                                 wall_z=wall_z, wall_tol=wall_tol, weighting=weighting)
         F, nf2 = flip_edges(V, F, flip_passes, margin=flip_margin, max_fold_deg=max_fold_deg)
         nf += nf2
     vol1 = enclosed_volume(V, F)

@@ -49,7 +49,7 @@ from ..linalg.ordering import nested_dissection_order
 __all__ = ["BendingMetric", "constraint_basis"]
 
 #: a rotation whose normal part has less than this fraction of the rigid rotation's M-norm is dropped
-ROTATION_CUTOFF = 1e-2
+ROTATION_CUTOFF = 0.1
 
 
 def _graph_order(vertices, faces, keep=None):

@@ -32,6 +32,19 @@ The run
    mode (both signs tried, the lower energy kept), the saddle is recorded
    and the relaxation goes on.
 
+**Resolution** (``refine``, on by default).  The start mesh is refined until it
+resolves the start shape; at every check (every ``check_every`` iterations and
+at every stationary point, before it is certified) the largest per-edge
+``|H| × edge`` (:func:`relax.mesh.refine.resolution_metric`) is held to
+``target`` and the edges near the defect cores to ``core_edge`` core radii:
+where they are exceeded the mesh is refined there (coarsened where flat), the
+sinks are re-snapped and the run goes on (a new segment).  So no status is
+decided on a mesh that does not resolve the shape; a run whose shape needs more
+than ``max_vertices`` ends ``under_resolved``.  A change of the shape's class
+(:func:`relax.mesh.descriptors.classify_shape`: sphere-like, icosahedral,
+platelet, other) is an event, recorded in ``transitions``; the run goes on to
+its own end (``check_family`` stops it there instead, ``left_family``).
+
 The mesh (connectivity and tangential positions) is fixed between upkeeps:
 one objective per mesh, whose energy only falls.  **Re-basing** (new base
 positions = the current shape, new normals, when ``max|u|`` exceeds
@@ -54,10 +67,12 @@ Statuses (:data:`STATUSES`)
 - ``stationary``: stationary, the certificate switched off;
 - ``stalled``: the energy stopped falling (Newton cannot lower it or the
   force density) with the force density above gtol;
-- ``iteration_cap``, ``left_family`` (:func:`relax.mesh.descriptors.left_family`),
-  ``unbounded`` (area beyond ``runaway_area`` × the sphere's: the runaway of
-  SPEC section 5), ``mesh_failure`` (folds or degenerate triangles upkeep
-  cannot repair), ``interrupted`` (a callback asked to stop; resumable).
+- ``iteration_cap``; ``left_family`` (the class changed, with ``check_family``);
+  ``unbounded`` (area beyond ``runaway_area`` × the sphere's on a resolved mesh:
+  the runaway of SPEC section 5); ``mesh_failure`` (folds or degenerate
+  triangles that refinement and upkeep cannot repair); ``under_resolved`` (the
+  shape needs more than ``max_vertices``); ``interrupted`` (a callback asked to
+  stop; resumable).
 """
 from __future__ import annotations
 
@@ -75,7 +90,7 @@ from .relaxation import END_STATUS, Relaxation, energy_noise  # noqa: F401  (ene
 __all__ = ["RelaxOptions", "RelaxResult", "WarmStart", "relax_droplet", "relax_from", "STATUSES"]
 
 STATUSES = ("minimum", "saddle", "marginal", "stationary", "stalled", "iteration_cap", "left_family",
-            "unbounded", "mesh_failure", "interrupted")
+            "unbounded", "mesh_failure", "under_resolved", "interrupted")
 assert set(END_STATUS.values()) == set(STATUSES)
 
 
@@ -163,6 +178,19 @@ class RelaxResult:
         The stress solution of the final shape (the one ``final["E_S"]`` comes from), for output fields.
     warm : WarmStart or None
         The final mesh's factorisations, for :func:`relax_from` (a next relaxation on this mesh).
+    transitions : list of dict
+        Changes of the shape's class: ``iteration, from, to, energy, H_edge``.
+    refinements : list of dict
+        Refinements of the mesh (at the start and during the run): ``iteration, reason,
+        vertices_before, vertices_after, H_edge_before, H_edge_after, splits, collapses,
+        energy_before, energy_after``.
+    resolution : dict
+        At the end: ``H_edge`` (largest per-edge ``|H| x edge``), ``cores_resolved``, ``target``
+        and ``resolved`` (both met).
+    modes : tuple or None
+        ``(vectors (n, k) float64, normals (n, 3) float64)``: the last certificate's eigenvectors
+        (normal displacements along ``normals``, M-normalised, lowest first), when the final mesh is
+        the certified one; None otherwise.
     """
 
     x: np.ndarray
@@ -187,6 +215,10 @@ class RelaxResult:
     history: list = field(default_factory=list)
     stress: object = None
     warm: WarmStart | None = None
+    transitions: list = field(default_factory=list)
+    refinements: list = field(default_factory=list)
+    resolution: dict = field(default_factory=dict)
+    modes: tuple | None = None
 
 
 def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters, options=None,
@@ -270,13 +302,18 @@ def _result(run, status, message, seconds):
            "collapses": sum(r["collapses"] for r in run.upkeeps), "records": list(run.upkeeps)}
     warm = WarmStart(faces=run.faces, defect_vertices=run.dv, defects=run.defects, stress_solver=run.obj.stress_solver,
                      metric_order=run._order, colouring=run._colouring)
+    h, cores = run.resolution(P)
+    resolution = {"H_edge": float(h), "cores_resolved": bool(cores), "target": run.opt.target,
+                  "resolved": bool(h <= run.opt.target and cores)}
     return RelaxResult(
         x=P, faces=run.faces, defect_vertices=run.dv, fun=final["E"], jac=np.asarray(run.lstate.g),
         nit=run.ctl.nit, nfev=run.work.nfev, success=status == "minimum", status=status, message=message,
         initial=run.initial, final=final, gnorm=run.gnorm(),
         volume_error=abs(geo.enclosed_volume(P, run.faces) / run.V0 - 1.0), seconds=seconds,
         stability=run.stability, saddles=list(run.saddles), upkeep=upk, work=run.work.report(),
-        history=list(run.history), stress=kept.get("stress"), warm=warm)
+        history=list(run.history), stress=kept.get("stress"), warm=warm, transitions=list(run.transitions),
+        refinements=list(run.refinements), resolution=resolution,
+        modes=run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None)
 
 
 def relax_from(previous, params: Parameters, options=None, *, vertices=None, callback=None, phi=None):

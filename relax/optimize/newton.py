@@ -68,8 +68,8 @@ def truncated_newton_step(hessp, g, metric, area, target, radius, max_iter=100):
         Gradient at the current point.
     metric : BendingMetric
         Preconditioner ``solve`` and projections ``proj``/``projT``; ``M``.
-    area : float
-        Mean vertex area (the force-density unit).
+    area : float or (N,) float64
+        Vertex areas (the force density is ``max_i |r_i| / area_i``).
     target : float
         Residual force density at which CG stops.
     radius : float
@@ -92,7 +92,7 @@ def truncated_newton_step(hessp, g, metric, area, target, radius, max_iter=100):
         return float(np.dot(g, p) + 0.5 * np.dot(p, Hp))
 
     for it in range(max_iter):
-        if np.max(np.abs(r)) / area <= target or ry <= 0:
+        if np.max(np.abs(r) / area) <= target or ry <= 0:
             return NewtonStep(z, "converged", it, model(z, Hz))
         Hd = metric.projT(hessp(d))
         dHd = float(np.dot(d, Hd))

@@ -91,6 +91,9 @@ class DropletObjective:
         # checkpoint so that a resumed run is bit-identical (relax.stress.StressSolver)
         self.stress_solver = None
         self.last_scale = 1.0   # sum of |weighted terms| at the last evaluation (its rounding scale)
+        # an optional test of the shapes the minimiser may go to (P -> bool): a shape that fails it
+        # counts as a failed trial (energy inf), so line searches and trust regions step back from it
+        self.admissible = None
         if self.use_stress and stress_solver is not None:
             self.stress_solver = stress_solver   # same mesh, new base: keep the solver and its factor
         elif self.use_stress:
@@ -182,6 +185,8 @@ class DropletObjective:
         s = np.cbrt(self.V0 / V)
         wpt = self.anchor(X)
         P = wpt + s * (X - wpt)
+        if self.admissible is not None and not self.admissible(P):
+            return np.inf, np.zeros_like(u)
         E, g, gV, _ = self.energy_and_gradient_physical(P)
         if not np.isfinite(E) or not np.all(np.isfinite(g)):
             return np.inf, np.zeros_like(u)

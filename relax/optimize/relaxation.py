@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..mesh import geometry as geo
-from ..mesh.descriptors import classify_shape, left_family, shape_descriptors
+from ..mesh.descriptors import classify_shape, shape_descriptors
 from .hessian import HessianOperator, MidpointWarmStart, assemble_geometric_hessian, hessian_colouring, \
     hessian_vector_fd
 from .lbfgs import LBFGSOptions, LBFGSState, lbfgs_step, new_state
@@ -45,11 +45,32 @@ END_STATUS = {
     "left_family": "left_family",
     "runaway": "unbounded",
     "mesh_failed": "mesh_failure",
+    "budget_spent": "under_resolved",
     "stop_requested": "interrupted",
 }
 
 #: a stall with a triangle this close to a right angle (degrees) is at a kink of the mixed areas
 KINK_ANGLE_DEG = 1e-3
+
+#: a refinement aims at this fraction of the H_edge target, and the core test allows edges this many times
+#: the core size field's: a shape that moves on after a refinement does not call for another one at once
+REFINE_TO = 0.6
+CORE_SLACK = 1.5
+#: with refinement on, no step may take the shape to a per-edge |H| x edge above this multiple of the
+#: target: the shape cannot outrun its mesh between two resolution checks (they refine at the target)
+STEP_CAP = 1.5
+#: a refinement that stops short of its goal with this fraction of the budget used has spent the budget;
+#: below it, it stalled on a crease (both are ``under_resolved``: the message says which)
+REFINE_FULL = 0.9
+#: passes without progress before a refinement is declared not converging (a crease): an under-resolved
+#: wrinkle's discrete curvature changes as its neighbours split, so progress is not monotone
+REFINE_STALL = 5
+#: L-BFGS restarts allowed after Newton stalls, in a run
+STALL_RESTARTS = 3
+#: tangential smoothing passes after a refinement (:meth:`Relaxation._settle`)
+SETTLE_PASSES = 1
+#: a refinement whose new mesh has a larger H_edge than this multiple of the old one's is refused
+ROUGHER = 1.2
 
 
 @dataclass(frozen=True)
@@ -60,7 +81,7 @@ class Event:
     ----------
     kind : str
         A key of :data:`END_STATUS` (the run ends) or a non-terminal kind
-        (``"upkeep"``, ``"escape"``, ``"rebase"``).
+        (``"upkeep"``, ``"escape"``, ``"refined"``).
     message : str
     """
 
@@ -85,6 +106,7 @@ class Work:
     rebases: int = 0
     segments: int = 1
     escapes: int = 0
+    refinements: int = 0
     nfev: int = 0
 
     def report(self):
@@ -93,7 +115,7 @@ class Work:
                 "newton_rejected": self.newton_rejected,
                 "hessian_vector_products": {"newton": self.hv_newton, "eigen": self.hv_eigen},
                 "hessian_assembly_calls": self.assembly_calls, "rebases": self.rebases, "segments": self.segments,
-                "escapes": self.escapes}
+                "escapes": self.escapes, "refinements": self.refinements}
 
 
 @dataclass
@@ -105,6 +127,8 @@ class Control:
     radius: float | None = None   # Newton trust radius (RMS displacement x sqrt(area))
     last_check: int = 0           # iteration of the last shape and mesh check
     newton_failures: int = 0      # consecutive rejected Newton steps
+    floor: float | None = None    # a force density accepted as stationary: Newton's rounding floor
+    restarts: int = 0             # L-BFGS restarts after a Newton stall
 
 
 def energy_noise(scale):
@@ -133,7 +157,14 @@ def _inverted_faces(P, faces):
     return int(np.sum(np.einsum("ij,ij->i", fn, ref) <= 0))
 
 
-_OLD_WORK = {"hv_newton": "hv_newton", "hv_eigen": "hv_eigen", "assembly_calls": "assembly_calls"}
+def _merge_refinements(first, second):
+    """One RefineResult for two refinements in a row (the second of the first's output)."""
+    from dataclasses import replace
+
+    return replace(second, n_split=first.n_split + second.n_split, n_collapsed=first.n_collapsed + second.n_collapsed,
+                   n_flipped=first.n_flipped + second.n_flipped, passes=first.passes + second.passes,
+                   H_edge_before=first.H_edge_before, old_to_new=np.where(first.old_to_new >= 0,
+                                                                          second.old_to_new[first.old_to_new], -1))
 
 
 class Relaxation:
@@ -156,24 +187,32 @@ class Relaxation:
         self.work = Work()
         self.ctl = Control()
         self.history, self.saddles, self.upkeeps = [], [], []
+        self.transitions, self.refinements = [], []
+        self.modes = None             # (vectors (n, k), normals (n, 3)) of the last certificate
+        self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
         self._mesh_key = None
         self._order = None
         self._colouring = None
+        self._edge_cache = None
+        self._resolved_at = -1
 
     # -- set-up --------------------------------------------------------------
     def start(self, vertices, faces, defect_vertices, warm=None):
         """Begin at ``vertices`` (their volume is held); ``warm``: factorisations of the same mesh to reuse."""
         f = np.array(faces, dtype=np.int64)   # own, writable copies (the kernels' one specialisation)
         X = np.array(vertices, dtype=np.float64)
-        self.faces = f
         self.dv = None if defect_vertices is None else np.asarray(defect_vertices, np.int64).copy()
         self.V0 = geo.enclosed_volume(X, f)
         self.z_wall = float(X[:, 2].max())
+        self.edge_start = float(np.mean(np.linalg.norm(X[f[:, 0]] - X[f[:, 1]], axis=1)))
+        if self.opt.refine:
+            X, f = self._resolve_start(X, f)
+        self.faces = f
         self.initial = record(X, f, self.defects, self.dv, self.params, self.z_wall)
-        self.edge0 = float(np.mean(np.linalg.norm(X[f[:, 0]] - X[f[:, 1]], axis=1)))
-        self.area0 = float(self.initial["descriptors"]["area"]) / len(X)
+        self.family = self.initial["family"]
+        self._set_mesh_scales(X, f)
         solver = None
         if warm is not None and warm.fits(f, self.dv, self.defects):
             self._mesh_key, self._order, self._colouring = f.tobytes(), warm.metric_order, warm.colouring
@@ -195,6 +234,9 @@ class Relaxation:
             self._colouring = None
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
                                     phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
+        if self.opt.refine:
+            cap = max(STEP_CAP * self.opt.target, 1.01 * self.resolution(self.obj.base, cores=False)[0])
+            self.obj.admissible = lambda P: self.resolution(P, cores=False)[0] <= cap
         self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params,
                                     wall=self.obj.wall, stretching=self.obj.use_stress, order=self._order)
         self._order = self.metric.order
@@ -228,7 +270,9 @@ class Relaxation:
         return self.metric_for(free).projT(np.where(free, g, 0.0))
 
     def gnorm(self, u=None, g=None):
-        """Force density (kappa/R^3) at ``u`` (default: the current point)."""
+        """Force density (kappa/R^3) at ``u`` (default: the current point): ``max_i |f_i| / a`` with ``a``
+        the mesh's mean vertex area (the normal force per area; on a graded mesh the fine vertices'
+        residual is weighed by their share of the mean area, which keeps the test above rounding)."""
         return float(np.max(np.abs(self.forces(u, g))) / self.area0)
 
     def physical(self):
@@ -256,9 +300,177 @@ class Relaxation:
                              "kind": kind, "segment": self.work.segments})
 
     def _fresh_point(self):
-        """An empty L-BFGS memory at u = 0 of the current objective."""
+        """An empty L-BFGS memory at u = 0 of the current objective (a new base: no rounding floor yet)."""
+        self.ctl.floor = None
         self.lstate = new_state(self.obj, self.obj.project(self.obj.initial_u()))
         self.work.nfev += 1
+
+    def _set_mesh_scales(self, X, f):
+        """The mean edge (difference steps, upkeep, re-base threshold) and the short end of the edge
+        lengths (upkeep of a graded mesh collapses edges far below it) of the current mesh."""
+        L = np.linalg.norm(X[f[:, 0]] - X[f[:, 1]], axis=1)
+        self.edge0 = float(np.mean(L))
+        # the short end of the mesh's sizes (a low percentile, not the shortest edge: slivers would set it)
+        self.edge_floor = float(np.percentile(L, 1.0))
+        self.area0 = float(geo.face_areas(X, f).sum()) / len(X)
+
+    # -- resolution ----------------------------------------------------------------
+    def _size_field(self, slack=1.0):
+        """The defect cores' size field (with stretching only: without it the cores hold no energy);
+        ``slack`` > 1 loosens it (the resolution test, against the refinement's own goal)."""
+        from ..mesh.defects import core_size_field
+
+        if self.defects is None or self.dv is None or not self.params.upsilon > 0:
+            return None
+        return core_size_field(self.defects, self.opt.core_edge * slack)
+
+    def resolution(self, P=None, faces=None, dv=None, cores=True):
+        """``(H_edge, cores_resolved)`` of a mesh (default the current shape): the largest per-edge
+        ``|H| x edge`` and whether every edge near a defect core meets ``core_edge`` (not checked,
+        True, with ``cores=False``)."""
+        from ..mesh.base import unique_edges
+
+        P = self.physical() if P is None else P
+        faces = self.faces if faces is None else faces
+        dv = self.dv if dv is None else dv
+        key = faces.tobytes()
+        if self._edge_cache is None or self._edge_cache[0] != key:
+            self._edge_cache = (key, unique_edges(faces)[0])
+        E = self._edge_cache[1]
+        aH = np.abs(geo.mean_curvature(P, faces))
+        L = np.linalg.norm(P[E[:, 1]] - P[E[:, 0]], axis=1)
+        h = float(np.max(np.maximum(aH[E[:, 0]], aH[E[:, 1]]) * L))
+        ok = True
+        field = self._size_field(CORE_SLACK) if cores else None
+        if field is not None:
+            allowed = field(P, dv)
+            ok = bool(np.all(L <= np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])))
+        return h, ok
+
+    def _refined_mesh(self, P, faces, dv, passes=20):
+        """Refine (and coarsen where flat) a mesh to the target: ``(RefineResult, defect vertices)``.
+
+        ``passes``: split passes at most.  During a run one pass is made per check: the relaxation
+        then settles the new vertices before the next pass (refining a frozen, under-resolved surface
+        over several passes feeds its roughness back into the curvature of the new vertices).
+
+        The sinks are re-snapped after the refinement; a sink that moves to another vertex is refined
+        around again (up to three rounds), so that its core is resolved where it now is.
+        """
+        from ..mesh.defects import resnap_sinks
+        from ..mesh.refine import refine_adaptive
+
+        o = self.opt
+        prot = dv if dv is not None else np.zeros(0, np.int64)
+        wall = self.z_wall if self.params.pi > 0 else None
+        rr = refine_adaptive(P, faces, prot, target=REFINE_TO * o.target, max_vertices=max(o.max_vertices, len(P)),
+                             coarsen_below=0.25 * o.target if o.coarsen else None,
+                             coarsen_max_edge=self.edge_start if o.coarsen else None,
+                             wall_z=wall, max_length=self._size_field(), stall_passes=REFINE_STALL,
+                             max_passes=passes)
+        rr = self._settle(rr, wall)
+        if dv is None:
+            return rr, None
+        new_dv = np.asarray(rr.protected, np.int64)
+        for _ in range(3):
+            if not (o.resnap_sinks and self.defects is not None):
+                break
+            snapped = resnap_sinks(self.defects, rr.vertices, rr.faces, new_dv)
+            if np.array_equal(snapped, new_dv):
+                break
+            new_dv = snapped
+            if self._size_field() is None:
+                break       # no core to resolve around the sinks' new vertices
+            again = refine_adaptive(rr.vertices, rr.faces, new_dv, target=REFINE_TO * o.target,
+                                    max_vertices=max(o.max_vertices, rr.n_vertices), wall_z=wall,
+                                    max_length=self._size_field(), stall_passes=REFINE_STALL, max_passes=passes)
+            if again.n_split == 0:
+                break
+            rr = _merge_refinements(rr, again)
+            new_dv = np.asarray(rr.protected, np.int64)
+        return rr, new_dv
+
+    def _settle(self, rr, wall):
+        """One pass of uniform tangential smoothing of a refined mesh (defects fixed), its volume restored:
+        red-green bisection of near-equilateral triangles makes right angles, where the mixed Voronoi
+        areas, hence the energy, have a kink that stalls Newton."""
+        from dataclasses import replace
+
+        from ..mesh.refine import restore_volume
+        from ..mesh.remesh import tangential_smoothing
+
+        if rr.n_split == 0:
+            return rr
+        fixed = np.zeros(len(rr.vertices), bool)
+        fixed[np.asarray(rr.protected, np.int64)] = True
+        V = tangential_smoothing(rr.vertices, rr.faces, SETTLE_PASSES, fixed_mask=fixed, weighting="uniform",
+                                 wall_z=wall)
+        V, _, _ = restore_volume(V, rr.faces, self.V0, wall_z=wall)
+        return replace(rr, vertices=V)
+
+    def _resolve_start(self, X, f):
+        """The start mesh refined until it resolves the start shape (H_edge <= target at iteration 0)."""
+        h, cores = self.resolution(X, f, self.dv)
+        if h <= self.opt.target and cores:
+            return X, f
+        rr, dv = self._refined_mesh(X, f, self.dv)
+        self.dv = dv
+        self.refinements.append({"iteration": 0, "reason": "start", "vertices_before": int(len(X)),
+                                 "vertices_after": int(rr.n_vertices), "H_edge_before": float(h),
+                                 "H_edge_after": float(rr.H_edge_after), "splits": int(rr.n_split),
+                                 "collapses": int(rr.n_collapsed), "energy_before": None, "energy_after": None})
+        self.work.refinements += 1
+        if not rr.reached:
+            self.pending = Event("budget_spent", f"the start mesh cannot be resolved within {self.opt.max_vertices} "
+                                                 f"vertices: {rr.message}")
+        return np.array(rr.vertices), np.ascontiguousarray(rr.faces, dtype=np.int64)
+
+    def resolve(self, P, why, cores=True):
+        """Refine the current shape where it is not resolved: a ``refined`` event (a new segment), or
+        ``budget_spent`` when the budget cannot resolve it, ``mesh_failed`` when refinement cannot
+        (a crease or a fold).  ``cores=False``: only ``H_edge`` is tested (the cheap check of every
+        iteration)."""
+        o = self.opt
+        h, cores = self.resolution(P, cores=cores)
+        if h <= o.target and cores:
+            return None
+        if len(P) >= o.max_vertices:
+            return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g}" + ("" if cores else
+                         ", defect cores unresolved") + f" at {len(P)} vertices, the budget of {o.max_vertices}")
+        e_before = float(self.lstate.f)
+        rr, dv = self._refined_mesh(P, self.faces, self.dv, passes=1)
+        if rr.n_split == 0 and rr.n_collapsed == 0:
+            return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g} and the mesh cannot be refined "
+                                         f"further ({rr.message})")
+        faces = np.ascontiguousarray(rr.faces, dtype=np.int64)
+        h2, cores2 = self.resolution(rr.vertices, faces, dv)
+        if rr.n_vertices >= REFINE_FULL * o.max_vertices and (h2 > o.target or not cores2):
+            return Event("budget_spent", f"{why}: H_edge {h2:.3g} > {o.target:g} at {rr.n_vertices} vertices: the "
+                                         f"budget of {o.max_vertices} is spent")
+        if h2 > ROUGHER * max(h, o.target):
+            return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g}, and refinement makes the surface "
+                                         f"rougher (H_edge {h2:.3g} at {rr.n_vertices} vertices): the shape has features "
+                                         f"finer than its mesh can follow")
+        self.faces = faces
+        self.dv = dv
+        self._set_mesh_scales(rr.vertices, self.faces)
+        self._build(np.array(rr.vertices))
+        try:
+            self._fresh_point()
+        except ValueError as exc:
+            return Event("budget_spent", f"{why}: the refined mesh has no finite energy ({exc})")
+        self.work.segments += 1
+        self.work.refinements += 1
+        self.ctl.phase = "lbfgs"
+        self.ctl.radius = None
+        self.refinements.append({"iteration": self.ctl.nit, "reason": why, "vertices_before": int(len(P)),
+                                 "vertices_after": int(rr.n_vertices), "H_edge_before": float(h),
+                                 "H_edge_after": float(h2), "splits": int(rr.n_split),
+                                 "collapses": int(rr.n_collapsed), "energy_before": e_before,
+                                 "energy_after": float(self.lstate.f)})
+        log.info("refined at iteration %d (%s): %d -> %d vertices, H_edge %.3g -> %.3g", self.ctl.nit, why, len(P),
+                 rr.n_vertices, h, h2)
+        return Event("refined", f"{why}: {len(P)} -> {rr.n_vertices} vertices")
 
     # -- changes of base and mesh ----------------------------------------------
     def rebase(self):
@@ -268,19 +480,33 @@ class Relaxation:
         self.work.rebases += 1
 
     def shape_event(self, P):
-        """``runaway`` or ``left_family`` when the shape calls for it, else None."""
+        """The shape's class (a change is recorded in ``transitions``), its resolution (a refinement
+        runs when it is not resolved) and the runaway: the event, or None."""
         o = self.opt
         desc = shape_descriptors(P, self.faces)
-        if desc["area_ratio"] > o.runaway_area:
-            return Event("runaway", f"area grew to {desc['area_ratio']:.2f} x the sphere's while E kept falling "
-                                    f"(E = {self.lstate.f:.6g}): runaway, the energy is not bounded below "
-                                    f"(SPEC section 5)")
-        if o.check_family and left_family(self.initial["descriptors"], desc):
-            return Event("left_family",
-                         f"shape left its template family (relax.mesh.descriptors.left_family): now "
-                         f"{classify_shape(desc)} (area ratio {desc['area_ratio']:.3f}, height/width "
-                         f"{desc['height_width']:.3f}, asphericity {desc['asphericity']:.3f}, "
-                         f"max|H| {desc['max_abs_H']:.2f})")
+        cls = classify_shape(desc)
+        if cls != self.family:
+            h, _ = self.resolution(P)
+            self.transitions.append({"iteration": self.ctl.nit, "from": self.family, "to": cls,
+                                     "energy": float(self.lstate.f), "H_edge": float(h)})
+            log.info("iteration %d: the shape changed class, %s -> %s", self.ctl.nit, self.family, cls)
+            prev, self.family = self.family, cls
+            if o.check_family:
+                return Event("left_family",
+                             f"shape changed class {prev} -> {cls} (area ratio {desc['area_ratio']:.3f}, height/width "
+                             f"{desc['height_width']:.3f}, asphericity {desc['asphericity']:.3f}, max|H| "
+                             f"{desc['max_abs_H']:.2f}); check_family stops here")
+        grown = desc["area_ratio"] > min(o.runaway_area, o.runaway_growth * self.initial["descriptors"]["area_ratio"])
+        if o.refine:
+            ev = self.resolve(P, "runaway" if grown else "check")
+            if ev is not None:
+                return ev
+        if grown:
+            h, _ = self.resolution(P)
+            return Event("runaway", f"area grew to {desc['area_ratio']:.2f} x the sphere's (from "
+                                    f"{self.initial['descriptors']['area_ratio']:.2f}) while E kept falling "
+                                    f"(E = {self.lstate.f:.6g}, H_edge {h:.3g}): runaway, the energy is not bounded "
+                                    f"below (SPEC section 5)")
         return None
 
     def mesh_event(self, P):
@@ -301,27 +527,43 @@ class Relaxation:
         return self.mesh_upkeep(P, amin, folds)
 
     def check_shape(self):
-        """Runaway, family and mesh health (an upkeep may run): the event, or None."""
+        """Class, resolution, runaway and mesh health (a refinement or an upkeep may run): the event, or None.
+
+        A mesh that fails while it does not resolve the shape (refinement on) is ``budget_spent``
+        (``under_resolved``): the shape outran its mesh; on a resolved mesh it is ``mesh_failed``."""
         self.ctl.last_check = self.ctl.nit
         P = self.physical()
         if P is None:
             return Event("mesh_failed", "volume became non-positive")
-        return self.shape_event(P) or self.mesh_event(P)
+        ev = self.mesh_event(P)             # first a healthy mesh: refining next to a sliver makes spikes
+        if ev is None or not ev.terminal:
+            P = self.physical()
+            ev = self.shape_event(P) if P is not None else Event("mesh_failed", "volume became non-positive")
+        if ev is not None and ev.kind == "mesh_failed" and self.opt.refine:
+            P2 = self.physical()
+            h, cores = self.resolution(P2 if P2 is not None else P, cores=False)
+            if h > self.opt.target:
+                return Event("budget_spent", f"{ev.message}, on a mesh that does not resolve the shape (H_edge "
+                                             f"{h:.3g} > {self.opt.target:g}): the shape outran its mesh")
+        return ev
 
     def kink_upkeep(self):
-        """On a Newton stall: an upkeep if a triangle sits at a right angle (a kink of E); its event or None."""
+        """On a Newton stall: an upkeep if a triangle sits at a right angle (a kink of E), or, with refinement
+        on (the mesh is graded and upkeep only flips, collapses slivers and smooths), any stall; its event or
+        None.  At most ``stall_upkeeps`` of them."""
         o = self.opt
-        if not o.upkeep or sum(r.get("reason") == "kink" for r in self.upkeeps) >= o.stall_upkeeps \
+        if not o.upkeep or sum(r.get("reason") in ("kink", "stall") for r in self.upkeeps) >= o.stall_upkeeps \
                 or len(self.upkeeps) >= o.max_upkeeps:
             return None
         P = self.physical()
         if P is None:
             return None
         dev = _right_angle_deviation_deg(P, self.faces)
-        if dev > KINK_ANGLE_DEG:
+        if dev > KINK_ANGLE_DEG and not o.refine:
             return None
-        log.info("Newton stalled with a right-angled triangle (%.2e deg off 90): upkeep off the kink", dev)
-        ev = self.mesh_upkeep(P, _min_angle_deg(P, self.faces), _inverted_faces(P, self.faces), reason="kink")
+        reason = "kink" if dev <= KINK_ANGLE_DEG else "stall"
+        log.info("Newton stalled (%s, %.2e deg off a right angle): upkeep", reason, dev)
+        ev = self.mesh_upkeep(P, _min_angle_deg(P, self.faces), _inverted_faces(P, self.faces), reason=reason)
         if ev.kind == "upkeep":
             self.ctl.newton_failures = 0
         return ev
@@ -332,9 +574,15 @@ class Relaxation:
 
         o = self.opt
         e_before = float(self.lstate.f)
-        res = mesh_upkeep(P, self.faces, self.dv if self.dv is not None else np.zeros(0, np.int64), self.edge0,
+        if o.refine:
+            # the mesh's sizes are the refinement's business (it may be graded): upkeep flips, smooths
+            # and collapses only edges far shorter than the shortest the mesh had
+            length, factors = self.edge_floor, {"min_factor": 0.3, "max_factor": 1e9, "weighting": "uniform"}
+        else:
+            length, factors = self.edge0, {}
+        res = mesh_upkeep(P, self.faces, self.dv if self.dv is not None else np.zeros(0, np.int64), length,
                           smoothing_iterations=o.smoothing_iterations,
-                          wall_z=self.z_wall if self.obj.wall else None)
+                          wall_z=self.z_wall if self.obj.wall else None, **factors)
         base, faces_new = res.vertices, res.faces
         amin2 = _min_angle_deg(base, faces_new)
         folds2 = _inverted_faces(base, faces_new)
@@ -431,6 +679,18 @@ class Relaxation:
             ev = self.kink_upkeep()
             if ev is not None:
                 return ev
+            if fd <= o.gtol_floor * o.gtol:
+                # the force density is at its rounding floor, within gtol_floor x gtol: certify here
+                self.ctl.floor = fd
+                return None
+            if ctl.restarts < STALL_RESTARTS:
+                # Newton's model fails (a kink of the energy, e.g. an angle at 90 degrees): back to L-BFGS,
+                # which needs only descent, from an empty memory
+                ctl.restarts += 1
+                ctl.phase, ctl.radius, ctl.newton_failures = "lbfgs", None, 0
+                self.lstate.s.clear()
+                self.lstate.y.clear()
+                return None
             return Event("no_descent", f"the energy stopped falling: Newton steps lower neither E nor the force "
                                        f"density {fd:.3g} > gtol {o.gtol:.3g} (trust radius {ctl.radius:.2e})")
         return None
@@ -488,7 +748,7 @@ class Relaxation:
         # the stress solver's last call was at P (just above): warm starts about P
         op = HessianOperator(H, grad_s, edge=self.edge0,
                              warm=MidpointWarmStart(obj.stress_solver) if obj.use_stress else None,
-                             central=self.opt.central_hv)
+                             central=self.opt.central_hv or self.opt.certify_central)
         mask = np.where(free, 1.0, 0.0)
 
         def apply(V):
@@ -511,19 +771,23 @@ class Relaxation:
         metric = self.metric_for(free)
         apply, op = self.hessian_operator(metric, free)
         seed = 1000003 * len(self.saddles) + self.ctl.nit
-        rec, mode = certificate(self.physical(), apply, metric, k=o.eigenvalues, margin=o.eig_margin, tol=o.eig_tol,
+        rec, vectors = certificate(self.physical(), apply, metric, k=o.eigenvalues, margin=o.eig_margin, tol=o.eig_tol,
                                 maxiter=o.eig_maxiter, seed=seed, decide=o.eig_decide)
         self.work.hv_eigen += op.n_products
         rec["iteration"] = self.ctl.nit
         rec["energy"] = float(self.lstate.f)
         self.stability = rec
-        return self._judge_certificate(rec, mode, free)
+        k = len(rec["eigenvalues"])
+        self.modes = (vectors[:, :k].copy(), self.obj.normals.copy())
+        return self._judge_certificate(rec, vectors[:, 0].copy(), free)
 
     def _judge_certificate(self, rec, mode, free):
         o = self.opt
         lmin = rec["lambda_min"]
         if rec["certified"]:
-            return Event("certified_minimum", f"force density {self.gnorm():.3g} <= gtol {o.gtol:.3g} and lowest "
+            tol = (f"<= gtol {o.gtol:.3g}" if self.ctl.floor is None else
+                   f"at Newton's rounding floor (<= {o.gtol_floor:g} x gtol {o.gtol:.3g})")
+            return Event("certified_minimum", f"force density {self.gnorm():.3g} {tol} and lowest "
                                               f"Hessian eigenvalue {lmin:.6g} > 0 (area metric): a local minimum")
         err = rec["residuals"][0]
         if lmin + err >= -o.eig_margin:
@@ -575,8 +839,11 @@ class Relaxation:
     def step(self):
         """One unit of work (an iteration, a re-base, a certificate): its event, or None."""
         o, ctl = self.opt, self.ctl
+        if self.pending is not None:
+            ev, self.pending = self.pending, None
+            return ev
         fd = self.gnorm()
-        if fd <= o.gtol:
+        if fd <= o.gtol or (self.ctl.floor is not None and fd <= self.ctl.floor * (1 + 1e-12)):
             if self._needs_rebase():
                 self.rebase()   # certify along the shape's own normals; Newton polishes on the new base
                 ctl.phase = "newton"
@@ -587,6 +854,16 @@ class Relaxation:
         if ctl.nit - ctl.last_check >= o.check_every:
             ev = self.check_shape()
             if ev is not None and ev.terminal:
+                return ev
+        elif o.refine and ctl.nit != self._resolved_at:
+            # every iteration: a feature that sharpens faster than the checks come is refined at once
+            # (after an upkeep when triangles degenerated: refining next to a sliver makes spikes)
+            self._resolved_at = ctl.nit
+            P = self.physical()
+            ev = None
+            if P is not None and self.resolution(P, cores=False)[0] > o.target:
+                ev = self.check_shape()
+            if ev is not None:
                 return ev
         if ctl.phase == "lbfgs":
             return self.lbfgs_iteration()
@@ -607,7 +884,9 @@ class Relaxation:
         meta = {"V0": self.V0, "z_wall": self.z_wall, "edge0": self.edge0, "area0": self.area0,
                 "initial": self.initial, "work": asdict(self.work), "control": asdict(self.ctl),
                 "history": list(self.history), "saddles": list(self.saddles), "upkeeps": list(self.upkeeps),
-                "stability": self.stability, "seconds": seconds}
+                "transitions": list(self.transitions), "refinements": list(self.refinements), "family": self.family,
+                "edge_start": self.edge_start, "edge_floor": self.edge_floor, "stability": self.stability,
+                "seconds": seconds}
         return {"arrays": arrays, "meta": meta, "stretching": self.obj.stress_state()}
 
     def restore(self, state):
@@ -621,12 +900,16 @@ class Relaxation:
             self.work, self.ctl = Work(**m["work"]), Control(**m["control"])
         else:   # one dict of counters, nit, phase and radius apart
             c = m["counts"]
-            self.work = Work(**{k: int(c[k]) for k in Work.__dataclass_fields__})
+            self.work = Work(**{k: int(c.get(k, 0)) for k in Work.__dataclass_fields__})
             self.ctl = Control(nit=int(m["nit"]), phase=m["phase"], radius=m["radius"],
                                last_check=int(c["last_check"]), newton_failures=int(c["newton_failures"]))
         if self.ctl.radius is not None:
             self.ctl.radius = float(self.ctl.radius)
         self.history, self.saddles, self.upkeeps = list(m["history"]), list(m["saddles"]), list(m["upkeeps"])
+        self.transitions, self.refinements = list(m.get("transitions", [])), list(m.get("refinements", []))
+        self.family = m.get("family", self.initial["family"])
+        self.edge_start = float(m.get("edge_start", self.edge0))
+        self.edge_floor = float(m.get("edge_floor", self.edge0))
         self.stability = m["stability"]
         self.seconds0 = float(m["seconds"])
         if "metric_order" in a:

@@ -268,8 +268,8 @@ def certificate(vertices, hessop, metric, k=8, margin=1e-6, tol=1e-4, maxiter=60
     record : dict
         ``lambda_min, eigenvalues, residuals (error bounds), metric ("area"), certified,
         converged (relative residuals below 1e3 tol), mode {"l", "power", "degrees"}``.
-    vector : (N,) float64
-        The lowest mode (M-normalised).
+    vectors : (N, k') float64
+        The computed modes, lowest first (M-normalised; ``k' >= k``).
     """
     lam, vec, res, its = lowest_eigenpairs(hessop, metric, k, tol=tol, maxiter=maxiter, seed=seed,
                                            decide=margin if decide else None)
@@ -288,4 +288,4 @@ def certificate(vertices, hessop, metric, k=8, margin=1e-6, tol=1e-4, maxiter=60
         "mode": {"l": int(np.argmax(power[0])), "power": [float(x) for x in power[0]],
                  "degrees": [int(np.argmax(p)) for p in power]},
     }
-    return record, vec[:, 0].copy()
+    return record, np.array(vec)

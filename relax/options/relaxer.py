@@ -57,6 +57,13 @@ class RelaxOptions:
         certificate by central differences of the gradient (two evaluations each); default
         forward differences from the gradient already known at the point (one evaluation,
         O(1e-6) relative).  Against the wall (Π > 0) Newton always uses central products.
+    certify_central : bool
+        The certificate's stretching products by central differences (two stress solves each): on a
+        graded mesh the forward ones' error, weighed by the small vertices' areas, bounds the
+        eigenvalues' residuals above small eigenvalues.
+    gtol_floor : float
+        When Newton can lower neither the energy nor the force density and the force density is
+        within this factor of gtol, the point is taken as stationary (its rounding floor) and certified.
     certify_tilt : float
         A stationary point is certified along the base normals when they are within this angle
         (rad) of the shape's own normals, or when no vertex has moved more than 1e-3 edge from the
@@ -81,13 +88,36 @@ class RelaxOptions:
         area, hence E, has a kink there, and a minimum of normal motion can sit on it); each moves
         the vertices tangentially off the kink and the run continues.  0: such a run is ``stalled``.
     runaway_area : float
-        Area ratio A / 4πR² beyond which the run is ``unbounded``.
+        Area ratio A / 4πR² beyond which the run is ``unbounded`` (decided on a resolved mesh).
+    runaway_growth : float
+        Also ``unbounded``: the area ratio grew beyond this multiple of the start's while the energy
+        kept falling (no template's minimum is that far from its start at fixed volume).
     check_family : bool
-        Stop with ``left_family`` when the shape leaves its template family.
+        Stop with ``left_family`` when the shape's class (:func:`relax.mesh.descriptors.classify_shape`)
+        changes; off (default): a change of class is recorded (``transitions``) and the run goes on.
     check_every : int
-        Iterations between checks of shape and mesh (and at every stationary point).
+        Iterations between checks of shape, resolution and mesh (and at every stationary point).
     smoothing_iterations : int
         Tangential smoothing passes of an upkeep.
+    refine : bool
+        Keep the mesh resolved during the run: at the start and at every check, where the per-edge
+        ``|H| × edge`` exceeds ``target`` or a defect core is coarser than ``core_edge``, the mesh is
+        refined there (and coarsened where flat) and the run goes on; no status is decided on a mesh
+        that is not resolved.  Off: the mesh keeps its resolution (statuses say nothing of it).
+    target : float
+        Largest per-edge ``max(|H_i|, |H_j|) × |x_i − x_j|`` of a resolved mesh (dimensionless:
+        the edge in units of the local curvature radius).
+    max_vertices : int
+        Vertex budget of refinement; a run that needs more ends ``under_resolved``.
+    core_edge : float
+        Edges within two core radii of a defect with a Gaussian core are at most ``core_edge`` core
+        radii long (the core of 0.04 R holds the stretching energy and the cone; 0: not resolved).
+    coarsen : bool
+        Let a refinement also coarsen where the surface is flat, never beyond the run's starting
+        edge length.
+    resnap_sinks : bool
+        After each refinement, put every sink on the vertex nearest its nominal direction
+        (:func:`relax.mesh.defects.resnap_sinks`); the disclinations keep their vertices.
     """
 
     SECTION: ClassVar[str] = "relax"
@@ -107,6 +137,8 @@ class RelaxOptions:
     eig_maxiter: int = option(60, "int", low=1)
     eig_margin: float = option(1e-6, "float", low=0.0, low_open=True, unit="kappa/R^4")
     certify_tilt: float = option(1e-3, "float", low=0.0, low_open=True, unit="rad")
+    certify_central: bool = option(True, "bool")
+    gtol_floor: float = option(10.0, "float", low=1.0)
     central_hv: bool = option(False, "bool")
     escape: bool = option(True, "bool")
     max_escapes: int = option(4, "int", low=0)
@@ -117,9 +149,16 @@ class RelaxOptions:
     max_upkeeps: int = option(20, "int", low=1)
     stall_upkeeps: int = option(2, "int", low=0)
     runaway_area: float = option(3.5, "float", low=1.0, low_open=True)
-    check_family: bool = option(True, "bool")
+    runaway_growth: float = option(1.5, "float", low=1.0, low_open=True)
+    check_family: bool = option(False, "bool")
     check_every: int = option(20, "int", low=1)
     smoothing_iterations: int = option(3, "int", low=1)
+    refine: bool = option(True, "bool")
+    target: float = option(0.5, "float", low=0.0, low_open=True)
+    max_vertices: int = option(200_000, "int", low=12)
+    core_edge: float = option(1.0, "float", low=0.0)
+    coarsen: bool = option(False, "bool")
+    resnap_sinks: bool = option(True, "bool")
 
     def __post_init__(self):
         validate(self)

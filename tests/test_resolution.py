@@ -1,0 +1,86 @@
+"""The relaxer keeps its mesh resolved: graded starts, refinement during a run, changes of class as events."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from relax.energy.total import Parameters
+from relax.mesh import geometry as geo
+from relax.mesh.base import Mesh
+from relax.mesh.refine import resolution_metric
+from relax.optimize import RelaxOptions, relax_droplet
+from relax.optimize.relaxation import Relaxation
+from shapes.names import TEMPLATE_NAMES
+from shapes.templates import make_template
+
+
+@pytest.mark.parametrize("name", TEMPLATE_NAMES)
+def test_the_start_mesh_resolves_the_template_at_iteration_0(name):
+    """Each template at 642 vertices with stretching: refined before the first iteration until the per-edge
+    |H| x edge is within the target and the defect cores meet core_edge; volume and defects kept."""
+    t = make_template(name, n_vertices=642)
+    v, f, d, dv = t.arrays()
+    o = RelaxOptions()
+    run = Relaxation(d, Parameters(10.0, 0.33, 4.0, 0.0), o)
+    run.start(v, f, dv)
+    h, cores = run.resolution()
+    assert h <= o.target and cores
+    assert run.refinements and run.refinements[0]["reason"] == "start"
+    assert len(run.faces) > len(f)
+    assert abs(geo.enclosed_volume(run.physical(), run.faces) / geo.enclosed_volume(v, f) - 1) < 1e-12
+    P = run.physical()
+    # the disclinations are the template's own vertices, unmoved (the refinement appends vertices)
+    q = np.asarray(d.q) != 0
+    assert np.array_equal(run.dv[q], dv[q])
+    Mesh(P, run.faces)                                     # closed, manifold, consistently oriented
+    assert resolution_metric(P, run.faces).H_edge_local == pytest.approx(h)
+
+
+def test_refinement_during_a_run_keeps_volume_defects_and_a_valid_mesh():
+    """The sphere at r 5, Γ 0.33 without stretching is a saddle (l = 2, SPEC section 6): it escapes, changes
+    class and runs away; its features sharpen, the mesh is refined several times during the run, and the run
+    ends on a resolved mesh as a runaway (or under the budget), with every transition listed."""
+    v, f, d, dv = make_template("sphere", n_vertices=2562).arrays()
+    res = relax_droplet(v, f, d, dv, Parameters(5.0, 0.33, 0.0, 0.0), RelaxOptions(max_iter=400, max_vertices=30000))
+    assert res.saddles and res.saddles[0]["l"] == 2 and res.saddles[0]["escaped"]
+    assert res.status in ("unbounded", "under_resolved"), res.message
+    assert res.transitions and res.transitions[0]["from"] == "sphere-like"
+    assert {"iteration", "from", "to", "energy", "H_edge"} <= set(res.transitions[0])
+    assert res.final["family"] == res.transitions[-1]["to"]
+    assert len(res.refinements) >= 1 and all(r["vertices_after"] >= r["vertices_before"] for r in res.refinements)
+    assert res.volume_error < 1e-10
+    Mesh(res.x, res.faces)
+    assert len(np.unique(res.defect_vertices)) == len(res.defect_vertices)
+    if res.status == "unbounded":
+        assert res.resolution["H_edge"] <= 0.5 and res.final["descriptors"]["area_ratio"] > 1.5
+
+
+def test_a_change_of_class_is_an_event_not_an_end():
+    """The icosahedron relaxing into the sphere (r 0.5, Γ 3) changes class on the way: the run goes on to the
+    sphere's certified minimum with the change listed; check_family stops it there instead."""
+    v, f, d, dv = make_template("icosahedron", n_vertices=642).arrays()
+    p = Parameters(0.5, 3.0, 0.0, 0.0)
+    res = relax_droplet(v, f, d, dv, p)
+    assert res.status == "minimum" and res.final["family"] == "sphere-like"
+    assert [(t["from"], t["to"]) for t in res.transitions] == [("icosahedral", "sphere-like")]
+    stop = relax_droplet(v, f, d, dv, p, RelaxOptions(check_family=True))
+    assert stop.status == "left_family" and stop.nit == res.transitions[0]["iteration"]
+
+
+def test_statuses_are_robust_to_rounding_of_the_input():
+    """A small grid with every template vertex moved by 1e-12 R: the same status and class on every row
+    whose |lambda_min| is above its margin plus its residual, energies within 1e-8 relative."""
+    rng = np.random.default_rng(12)
+    grid = [("sphere", Parameters(1.0, 2.0)), ("icosahedron", Parameters(0.5, 3.0)),
+            ("sphere", Parameters(5.0, 0.33)), ("icosahedron", Parameters(10.0, 0.33, 4.0))]
+    for name, p in grid:
+        v, f, d, dv = make_template(name, n_vertices=642).arrays()
+        o = RelaxOptions(max_iter=300, max_vertices=20000)
+        a = relax_droplet(v, f, d, dv, p, o)
+        b = relax_droplet(v + 1e-12 * rng.standard_normal(v.shape), f, d, dv, p, o)
+        st = a.stability
+        if st is not None and abs(st["lambda_min"]) <= st["margin"] + st["residuals"][0]:
+            continue
+        assert (a.status, a.final["family"]) == (b.status, b.final["family"]), (name, p, a.message, b.message)
+        if a.status == "minimum":
+            assert b.fun == pytest.approx(a.fun, rel=1e-8)
