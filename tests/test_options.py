@@ -106,8 +106,9 @@ def test_relax_command_takes_every_relax_option_from_toml_and_records_it(tmp_pat
     prov = rec["provenance"]
     assert prov["libraries"]["numpy"] == np.__version__ and prov["threads"]["numba"] >= 1
     assert prov["code"]["package"] is not None
-    # certify was switched off by the non-default values: the status says so
-    assert summary["status"] == "stationary", summary["message"]
+    # check_family was switched on by the non-default values: the icosahedron's change of class into the
+    # sphere ends the run there (before certify, off too, would have made it 'stationary')
+    assert summary["status"] == "left_family" and "check_family stops here" in summary["message"]
 
 
 def test_sweep_takes_every_relax_option_from_toml_and_records_it_per_row(tmp_path):

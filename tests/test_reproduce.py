@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from relax.workflows.reproduce import RELAX_POINT, JobSettings, settings, sweep_config
+from relax.workflows.reproduce import FULL_BUDGET, QUICK_BUDGET, RELAX_POINT, JobSettings, settings, sweep_config
 from relax.workflows.sweep import parse_grid
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_paper.py"
@@ -22,7 +22,7 @@ def test_default_job_is_the_documented_grid_and_budget():
     assert parse_grid(s.r, "r") == pytest.approx([1.0, 2.0913, 4.3734, 9.1461, 19.127, 40.0], rel=1e-4)
     g = parse_grid(s.gamma, "gamma")
     assert len(g) == 6 and g[0] == pytest.approx(0.02) and g[-1] == pytest.approx(2.0) and min(g) > 0
-    assert (s.vertices, s.max_vertices, s.target, s.upsilon, s.workers) == (642, 10242, 0.5, 4.0, 2)
+    assert (s.vertices, s.max_vertices, s.target, s.upsilon, s.workers) == (642, FULL_BUDGET, 0.5, 4.0, 2)
     assert s.table_vertices == 40962
     # gravity where it matters at resolvable r: Pi r^4 of order 1-10
     pr4 = [s.gravity_pi * r ** 4 for r in parse_grid(s.gravity_r, "r")]
@@ -37,7 +37,9 @@ def test_quick_job_is_2x3_with_the_paper_point_on_its_grid():
     assert len(parse_grid(s.r, "r")) == 2 and len(parse_grid(s.gamma, "gamma")) == 3
     assert s.warmup
     assert RELAX_POINT["r"] in parse_grid(s.r, "r") and RELAX_POINT["gamma"] in parse_grid(s.gamma, "gamma")
-    assert s.max_vertices == 4 * s.vertices - 6 and s.gravity_pi == 0
+    # the budget holds the sphere with stretching resolved at both levels: its defect cores take
+    # the 642-vertex template to about 5,500 vertices at the coarse level (a quarter of the budget)
+    assert s.max_vertices == QUICK_BUDGET and s.max_vertices // 4 >= 6000 and s.gravity_pi == 0
     list(_configs(s))
     assert settings(True, workers=1).workers == 1
 

@@ -53,7 +53,7 @@ def test_sphere_like_order_is_the_measured_one(sphere_row):
 
 @pytest.mark.parametrize("kw, match", [
     (dict(vertices=0), "vertices"),
-    (dict(target=-1.0), "target"),
+    (dict(max_vertices=True), "max_vertices"),
     (dict(core=-0.1), "core"),
     (dict(vertices=642, max_vertices=1000), "cannot hold the fine level"),
 ])
@@ -62,20 +62,11 @@ def test_bad_options(kw, match):
         ResolveOptions(**kw)
 
 
-def test_a_coarse_level_grown_past_its_budget_is_under_resolved(monkeypatch):
-    """When upkeep grows the coarse level so that its fine level (4 n - 6) exceeds the budget, the row
-    ends `under_resolved` with no fine level, never `minimum` (the resolution study cannot be done)."""
-    import relax.workflows.resolved as rs
-
-    real = rs._relax_level
-
-    def grown(*args, **kw):
-        lv = real(*args, **kw)
-        lv.n_vertices = 700          # as if upkeep had split edges: 4 * 700 - 6 > 2562
-        return lv
-
-    monkeypatch.setattr(rs, "_relax_level", grown)
-    row = rs.resolved_minimum("sphere", SPHERE_POINT, ResolveOptions(vertices=642, max_vertices=2562))
+def test_a_coarse_level_the_budget_cannot_resolve_is_under_resolved():
+    """The sphere with stretching at 642 vertices: its defect cores need about 3,900 vertices, the coarse
+    level of a 2,562 budget gets 640; the row is `under_resolved` with no fine level and no certificate
+    (nothing is decided on a mesh that does not resolve the shape), never `minimum`."""
+    row = resolved_minimum("sphere", Parameters(1.0, 2.0, 4.0, 0.0), ResolveOptions(vertices=642, max_vertices=2562))
     assert row["status"] == "under_resolved"
-    assert row["vertices_fine"] == 0 and np.isnan(row["E_extrapolated"])
-    assert "2794 vertices, exceeds the budget of 2562" in row["message"]
+    assert row["vertices_fine"] == 0 and np.isnan(row["E_extrapolated"]) and np.isnan(row["lambda_min"])
+    assert "cannot be resolved within 642 vertices" in row["message"]

@@ -12,10 +12,10 @@ import pytest
 from relax.workflows.sweep import COLUMNS, SweepConfig, SweepError, grid_tasks, parse_grid, read_results, run_sweep, \
     run_task
 
-# 2 x 2 points, the platelet (the template whose runs take the most different paths), coarse 642 -> fine
-# 2562: (1, 0.05) runs away (unbounded), (1, 2) relaxes, with mesh upkeep, into a sphere-like certified minimum
-# at both levels, (40, *) leaves its family; about 15 s serially
-GRID = dict(r="1,40", gamma="0.05,2", upsilon=4.0, pi=0.0, vertices=642, max_vertices=2562, templates="platelet")
+# 2 x 2 points, the sphere without stretching, coarse 642 -> fine 2562: (1, *) and (40, 2) are certified
+# minima at both levels; at (40, 0.05) the sphere is unstable and runs away into features the coarse
+# budget (640 vertices) cannot resolve: under_resolved
+GRID = dict(r="1,40", gamma="0.05,2", upsilon=0.0, pi=0.0, vertices=642, max_vertices=2562, templates="sphere")
 N_TASKS = 4
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "validate_phase_diagram.py"
 
@@ -76,7 +76,7 @@ def test_dask_local_cluster_gives_identical_csv(serial, tmp_path):
 
 
 def _cmd(out):
-    return [sys.executable, str(SCRIPT), "--r", GRID["r"], "--gamma", GRID["gamma"], "--upsilon", "4", "--pi", "0",
+    return [sys.executable, str(SCRIPT), "--r", GRID["r"], "--gamma", GRID["gamma"], "--upsilon", "0", "--pi", "0",
             "--vertices", "642", "--max-vertices", "2562", "--templates", GRID["templates"], "--workers", "1",
             "--out", str(out), "--quiet"]
 
@@ -122,7 +122,8 @@ def test_under_resolved_within_the_budget():
     """A minimum whose features stay above the target within the budget is never reported as a minimum.
 
     Sphere at (1, 2): a certified minimum at 642 vertices with per-edge |H| x edge 0.083; asked for 0.05
-    with a budget of 2562 (the coarse level gets 640 < 642 vertices: no room to refine).
+    with a budget of 2562 (the coarse level gets 640 < 642 vertices: no room to refine): the start mesh
+    does not resolve the shape, so no status is decided on it, not even the certificate.
     """
     cfg = SweepConfig(out="unused", r="1", gamma="2", vertices=642, max_vertices=2562, target=0.05,
                       templates="sphere", workers=1)
@@ -130,7 +131,7 @@ def test_under_resolved_within_the_budget():
     row = res["row"]
     assert row["status"] == "under_resolved"
     assert row["H_edge"] > 0.05 and row["vertices_fine"] == 0
-    assert row["lambda_min"] > 0          # it is a minimum, just not a resolved one
+    assert row["lambda_min"] != row["lambda_min"]     # nan: nothing is certified on an unresolved mesh
     assert row["E_extrapolated"] != row["E_extrapolated"]    # nan: no error bar for what is not resolved
     assert "H_edge" in row["message"] and "budget" in row["message"]
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .meshio_io import read_pvd, read_vtu
 
-__all__ = ["Frame", "read_series", "read_series_csv", "series_csv", "csv_float", "SERIES_COLUMNS"]
+__all__ = ["Frame", "read_series", "read_series_csv", "series_csv", "csv_float", "csv_cell", "csv_line", "SERIES_COLUMNS"]
 
 #: columns of a series' sidecar CSV: the step (an integer, the PVD's timestep), the name of the
 #: parameter that moves along the series and its value, the energy (kappa), a status word
@@ -60,6 +60,22 @@ class Frame:
         """``(vertices (n, 3), faces (m, 3), point_data dict)`` of the frame's mesh."""
         v, f, pdata, _ = read_vtu(self.file)
         return v, f, pdata
+
+
+def csv_cell(v):
+    """One CSV cell of our tables: floats as ``repr`` (they read back exactly), booleans as 0/1."""
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return str(v)
+
+
+def csv_line(values):
+    """One CSV line (``\\n``-terminated) of :func:`csv_cell` cells."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([csv_cell(v) for v in values])
+    return buf.getvalue()
 
 
 def csv_float(x):

@@ -44,8 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OptionError", "Spec", "REQUIRED", "option", "validate", "from_mapping", "to_mapping", "specs", "read_config",
-           "split_sections", "describe"]
+__all__ = ["OptionError", "Spec", "REQUIRED", "option", "validate", "from_mapping", "from_sections", "to_mapping",
+           "specs", "read_config", "split_sections", "describe"]
 
 KINDS = ("int", "float", "bool", "str", "grid", "options")
 
@@ -211,6 +211,18 @@ def from_mapping(cls, mapping, *, section=None, error=None):
             v = from_mapping(_nested_type(cls, f), v, error=error)
         kw[f.name] = v
     return cls(**kw)
+
+
+def from_sections(cls, parts, top, nested=(), error=None):
+    """An options object from :func:`split_sections`' tables: ``parts[top]`` with each table named in
+    ``nested`` as the nested options field of that name; every OptionError re-raised as ``error``."""
+    error = error or OptionError
+    try:
+        return from_mapping(cls, {**parts[top], **{k: parts[k] for k in nested}}, error=error)
+    except error:
+        raise
+    except OptionError as exc:
+        raise error(str(exc)) from None
 
 
 def _nested_type(cls, f):

@@ -21,31 +21,25 @@ class ResolveOptions:
     Parameters
     ----------
     vertices : int
-        Template vertices of the coarse level.
+        Template vertices of the start (the relaxer refines it where the shape needs it).
     max_vertices : int
-        Vertex budget of the fine level (the coarse level gets a quarter).
-    target : float
-        Largest per-edge ``|H| × edge`` of a resolved mesh.
+        Vertex budget of the fine level; the coarse level gets a quarter (both override the
+        relaxer's own ``max_vertices``, and the row records them).
     core : float
         Defect core size (R).
     fine : bool
         Compute the fine level (the resolution study); off: one level only.
-    refine_passes : int
-        Adaptive refinements (each followed by a relaxation) per level at most.
-    resnap_sinks : bool
-        After each refinement, put every sink on the vertex nearest its nominal direction (module
-        docstring); off: sinks stay on the coarse template's vertices.
+
+    The resolution target is the relaxer's (``[relax] target``): the relaxer decides no status on
+    a mesh that does not meet it.
     """
 
     SECTION: ClassVar[str] = "resolve"
 
     vertices: int = option(642, "int", low=12)
     max_vertices: int = option(10242, "int", low=12)
-    target: float = option(0.5, "float", low=0.0, low_open=True)
     core: float = option(DEFAULT_CORE, "float", low=0.0, unit="R")
     fine: bool = option(True, "bool")
-    refine_passes: int = option(3, "int", low=1)
-    resnap_sinks: bool = option(True, "bool")
 
     def __post_init__(self):
         validate(self)

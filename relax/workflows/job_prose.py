@@ -28,8 +28,9 @@ def budget_text(settings):
     """The vertex budget of every relaxed minimum, from the job's settings (a dict; the resolution
     options in its ``resolve`` table)."""
     r = settings["resolve"]
-    return (f"{r['vertices']} template vertices (coarse level), fine level about 4x, vertex budget "
-            f"{r['max_vertices']}, |H| x edge <= {r['target']:g}")
+    return (f"{r['vertices']} template vertices (refined where the shape needs it), fine level 4x the coarse, "
+            f"vertex budget {r['max_vertices']} (a quarter at the coarse level), |H| x edge <= "
+            f"{settings['relax']['target']:g}")
 
 
 def table1_markdown(rows, vertices):

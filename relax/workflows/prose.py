@@ -133,16 +133,17 @@ def resolution_text(a):
     """A paragraph: where resolution stops the sweep (from the budget and from the rows)."""
     cfg, res = a.config, a.resolution
     L = [f"Vertex budget {cfg['max_vertices']} (fine level; the coarse level gets a quarter, from "
-         f"{cfg['vertices']} template vertices): its mean edge on the unit droplet is {res.edge_budget:.3g} R. "
-         f"A feature at the natural curvature radius 1/(2H0) = 1/(2r) R has |H| ≈ H0, so it spans two edges "
-         f"(|H| × edge ≤ {res.target:g}) on a uniform mesh at the budget only for "
-         f"r ≤ {res.target:g}/{res.edge_budget:.3g} ≈ **{res.r_uniform:.3g}**; at the largest grid size "
-         f"r = {max(cfg['r']):.3g}, 1/(2H0) = {res.half_radius_at:.3g} R, "
-         f"{res.half_radius_at / res.edge_budget:.2g} budget edges."]
+         f"{cfg['vertices']} template vertices, refined by the relaxer where the shape needs it): spread "
+         f"uniformly its mean edge on the unit droplet would be {res.edge_budget:.3g} R, so a feature at the "
+         f"natural curvature radius 1/(2H0) = 1/(2r) R (|H| ≈ H0) covering the whole droplet spans two edges "
+         f"(|H| × edge ≤ {res.target:g}) only for r ≤ {res.target:g}/{res.edge_budget:.3g} ≈ "
+         f"**{res.r_uniform:.3g}**; the graded meshes resolve local features (cones, rims) far beyond that, and a "
+         f"runaway's tubes and wrinkles, which cover the shape, up to about that r."]
     ur = res.under_resolved
     if ur:
-        L.append(f"In the data, {len(ur)} row{_s(len(ur))} ended `under_resolved` (a minimum whose "
-                 f"H_edge stayed above {res.target:g} within the budget), from r = {res.r_first_under_resolved:.3g}: "
+        L.append(f"In the data, {len(ur)} row{_s(len(ur))} ended `under_resolved` (the shape needed more than "
+                 f"the level's budget to keep H_edge ≤ {res.target:g}, or formed a crease faster than the mesh "
+                 f"could follow), from r = {res.r_first_under_resolved:.3g}: "
                  + "; ".join(f"{u.template} at ({u.r:.3g}, {u.gamma:.3g}), H_edge {u.H_edge:.2g} at "
                              f"{u.vertices} v" for u in ur) + ".")
     else:

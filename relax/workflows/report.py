@@ -67,7 +67,7 @@ def sweep_settings(out):
     templates, the ``[resolve]`` options and the relaxer's iteration cap (sweep.json of either layout)."""
     raw = read_sweep_json(out)
     return {**{k: v for k, v in raw.items() if k not in ("resolve", "relax")}, **raw["resolve"],
-            "max_iter": raw["relax"]["max_iter"]}
+            "max_iter": raw["relax"]["max_iter"], "target": raw["relax"]["target"]}
 
 
 def read_timings(out):

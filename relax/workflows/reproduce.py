@@ -58,7 +58,7 @@ REF = Path(__file__).resolve().parents[3] / "shared" / "reference"
 
 #: top-level job keys of config files before 0.3 that now live in another section: old key -> (section, key)
 LEGACY_JOB_KEYS = {"vertices": ("resolve", "vertices"), "max_vertices": ("resolve", "max_vertices"),
-                   "target": ("resolve", "target"), "max_iter": ("relax", "max_iter")}
+                   "target": ("relax", "target"), "max_iter": ("relax", "max_iter")}
 
 
 @dataclass(frozen=True)
@@ -125,22 +125,31 @@ class JobSettings:
 
     @property
     def target(self):
-        return self.resolve.target
+        return self.relax.target
 
     def record(self):
         """The full settings as plain data (job.json, settings.json, the job's analysis)."""
         return to_mapping(self)
 
 
+#: vertex budgets (fine level; the coarse level gets a quarter).  The quick job's holds the sphere with
+#: stretching resolved (its graded defect cores take the 642-vertex template to about 5,500 vertices at
+#: the coarse level, 4x at the fine one); the full job's resolves the sphere's minima and the runaways up
+#: to r = 19 at the coarse level (16,384 vertices), beyond which a runaway's features at 1/(2r) need more
+#: (under_resolved rows).
+QUICK_BUDGET = 24576
+FULL_BUDGET = 65536
+
+
 def settings(quick, workers=None):
     """The documented size of the quick and the full job (edit here to change a grid or the budget)."""
     if quick:
         s = JobSettings(table_vertices=2562, r="1,10", gamma="0.05,0.33,2", paper_point=False,
-                        resolve=ResolveOptions(vertices=642, max_vertices=2562))
+                        resolve=ResolveOptions(vertices=642, max_vertices=QUICK_BUDGET))
     else:
         s = JobSettings(table_vertices=40962, r="1:40:6:log", gamma="0.02:2:6:log",
                         gravity_pi=1e-3, gravity_r="6,8,10", gravity_gamma="0.05,0.33,1",
-                        resolve=ResolveOptions(vertices=642, max_vertices=10242))
+                        resolve=ResolveOptions(vertices=642, max_vertices=FULL_BUDGET))
     return s if workers is None else replace(s, workers=workers)
 
 

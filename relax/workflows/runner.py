@@ -44,7 +44,8 @@ from ..energy.total import Parameters
 from ..io.checkpoint import CheckpointError, load_latest_checkpoint, previous_path, save_checkpoint
 from ..io.meshio_io import atomic_write_text, to_json, write_json, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
-from ..options import REQUIRED, OptionError, from_mapping, option, read_config, split_sections, to_mapping, validate
+from ..options import (REQUIRED, OptionError, from_mapping, from_sections, option, read_config, split_sections,
+                       to_mapping, validate)
 from ..options.provenance import provenance
 from shapes.names import DEFAULT_CORE, TEMPLATE_NAMES
 from ..tables.table1 import read_droplet
@@ -165,12 +166,7 @@ class RunConfig:
     @classmethod
     def from_sections(cls, parts):
         """From :meth:`sections`' tables (unknown keys refused, the valid ones listed)."""
-        try:
-            return from_mapping(cls, {**parts["run"], "relax": parts["relax"]}, error=ConfigError)
-        except ConfigError:
-            raise
-        except OptionError as exc:
-            raise ConfigError(str(exc)) from None
+        return from_sections(cls, parts, "run", ("relax",), ConfigError)
 
     @classmethod
     def from_dict(cls, d, where="config"):

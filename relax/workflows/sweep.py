@@ -36,11 +36,13 @@ the fixed template: ``E_fixed``, ``E_W_fixed`` ... ``E_G_fixed``,
 is one): ``E_W_relaxed`` ... ``E_G_relaxed``, ``Phi_relaxed``; the work:
 ``iterations``, ``iterations_fine``, ``saddles`` (saddles met and escaped),
 ``mode_l`` (dominant degree of the lowest mode), ``gradient_norm`` (force
-density, κ/R³), ``volume_error``, ``left_family``; the shape descriptors of
+density, κ/R³), ``volume_error``, ``left_family`` (1 when the class at the end is not the
+template's, or the run ran away); the shape descriptors of
 the last level (:func:`relax.mesh.descriptors.shape_descriptors`; its global
-``H_edge`` as ``H_edge_global``); ``message``; and, last, the shape analysis of the last level
+``H_edge`` as ``H_edge_global``); ``message``; the shape analysis of the last level
 (:data:`relax.mesh.descriptors.ANALYSIS_KEYS`: ``facet_count``, ``facet_fraction``,
-``hull_deficit``, ``inertia_1`` ... ``inertia_3``).
+``hull_deficit``, ``inertia_1`` ... ``inertia_3``); and ``transitions``, the changes of class the
+relaxation went through, ``from>to@level:iteration`` joined by ``;`` (level 0 coarse, 1 fine).
 
 Workers (local processes or a Dask cluster) only compute and return arrays
 and numbers; the driver alone writes files, so workers need no shared disk.
@@ -50,7 +52,6 @@ depend on how many threads a worker has.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import logging
 import math
@@ -65,7 +66,8 @@ import numpy as np
 from ..energy.terms import TERMS
 from ..energy.total import Parameters
 from ..io.meshio_io import atomic_write_text, to_json, write_vtu
-from ..options import REQUIRED, OptionError, from_mapping, option, split_sections, to_mapping, validate
+from ..io.series import csv_line as series_csv_line
+from ..options import REQUIRED, OptionError, from_mapping, from_sections, option, split_sections, to_mapping, validate
 from ..options.provenance import provenance
 from ..options.relaxer import RelaxOptions
 from ..options.resolve import ResolveOptions
@@ -84,7 +86,7 @@ COLUMNS = (["point", "r", "gamma", "template", "status", "lambda_min", "E_relaxe
             "E_fixed"] + [f"{t}_fixed" for t in TERMS] + ["Phi_fixed"] + [f"{t}_relaxed" for t in TERMS]
            + ["Phi_relaxed", "iterations", "iterations_fine", "saddles", "mode_l", "gradient_norm",
               "volume_error", "left_family"] + list(DESCRIPTORS) + ["H_edge_global", "message"]
-           + list(ANALYSIS_KEYS))
+           + list(ANALYSIS_KEYS) + ["transitions"])
 
 
 #: thread counts a process-pool worker starts with (unless the caller's environment sets them)
@@ -144,7 +146,7 @@ SWEEP_RELAX_DEFAULTS = {"max_iter": (1000, "a cap per level: runaways need room 
 
 #: top-level sweep keys of config files before 0.3 that now live in another section: old key -> (section, key)
 LEGACY_KEYS = {"vertices": ("resolve", "vertices"), "max_vertices": ("resolve", "max_vertices"),
-               "target": ("resolve", "target"), "core": ("resolve", "core"), "max_iter": ("relax", "max_iter")}
+               "target": ("relax", "target"), "core": ("resolve", "core"), "max_iter": ("relax", "max_iter")}
 
 
 def sweep_relax_defaults():
@@ -242,13 +244,7 @@ class SweepConfig:
     @classmethod
     def from_sections(cls, parts):
         """From :meth:`sections`' tables (unknown keys refused, the valid ones listed)."""
-        try:
-            return from_mapping(cls, {**parts["sweep"], "resolve": parts["resolve"], "relax": parts["relax"]},
-                                error=SweepError)
-        except SweepError:
-            raise
-        except OptionError as exc:
-            raise SweepError(str(exc)) from None
+        return from_sections(cls, parts, "sweep", ("resolve", "relax"), SweepError)
 
     @classmethod
     def from_dict(cls, d, where="config"):
@@ -286,11 +282,12 @@ def _physics_of_saved(saved):
     if "resolve" in saved:
         return saved
     d = {k: v for k, v in saved.items() if k not in LEGACY_KEYS}
-    d["resolve"] = to_mapping(ResolveOptions(**{k: saved[k] for k in ("vertices", "max_vertices", "target", "core")
+    d["resolve"] = to_mapping(ResolveOptions(**{k: saved[k] for k in ("vertices", "max_vertices", "core")
                                                 if k in saved}))
     relax = to_mapping(sweep_relax_defaults())
-    if "max_iter" in saved:
-        relax["max_iter"] = saved["max_iter"]
+    for k in ("max_iter", "target"):
+        if k in saved:
+            relax[k] = saved[k]
     d["relax"] = relax
     return d
 
@@ -344,10 +341,10 @@ def task_row(task, row):
     st = row["stability"] or {}
     out.update(iterations=row["iterations"], iterations_fine=row["iterations_fine"], saddles=row["saddles"],
                mode_l=(st.get("mode") or {}).get("l", -1), gradient_norm=res.gnorm, volume_error=res.volume_error)
-    from ..mesh.descriptors import left_family
-
-    out["left_family"] = bool(left_family(fx["descriptors"], row["descriptors"])
-                              or row["status"] in ("left_family", "unbounded"))
+    # the shape's class at the end is not its template's (a change of family), or it ran away
+    out["left_family"] = bool(row["class"] != fx["family"] or row["status"] in ("left_family", "unbounded"))
+    out["transitions"] = ";".join(f"{t['from']}>{t['to']}@{t['level']}:{t['iteration']}"
+                                  for t in row.get("transitions", []))
     for d in DESCRIPTORS:
         out[d] = row["descriptors"][d]
     out["H_edge_global"] = row["descriptors"]["H_edge"]
@@ -363,6 +360,7 @@ def _failed_row(task, exc):
                vertices=0, vertices_fine=0, iterations=0, iterations_fine=0, saddles=0, mode_l=-1, left_family=False,
                flags="", message=" ".join(f"{type(exc).__name__}: {exc}".split()))
     out["class"] = ""
+    out["transitions"] = ""
     return out
 
 
@@ -407,19 +405,9 @@ def run_task(task):
             "fields": fields, "message": row["message"], "record": record}
 
 
-def _fmt(v):
-    if isinstance(v, bool):
-        return "1" if v else "0"
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    return str(v)
-
-
 def csv_line(row):
-    """One results.csv line (floats as ``repr``, booleans as 0/1)."""
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([_fmt(row[c]) for c in COLUMNS])
-    return buf.getvalue()
+    """One results.csv line (floats as ``repr``, booleans as 0/1: :func:`relax.io.series.csv_cell`)."""
+    return series_csv_line([row[c] for c in COLUMNS])
 
 
 def read_results(path):

@@ -39,7 +39,7 @@ def warmup_tasks(upsilon, pi=0.0, max_vertices=2562, core=None, relax=None):
     from ..options.resolve import ResolveOptions
     from shapes.names import DEFAULT_CORE
 
-    resolve = ResolveOptions(vertices=642, max_vertices=int(min(max_vertices, 2562)), target=0.5,
+    resolve = ResolveOptions(vertices=642, max_vertices=int(min(max_vertices, 2562)),
                              core=float(DEFAULT_CORE if core is None else core))
     opts = to_mapping(relax if relax is not None else RelaxOptions())
     opts["max_iter"] = 300
