@@ -12,6 +12,8 @@ wrong option cost a fraction of a second (no numpy, scipy, numba, matplotlib or 
     droplet-relax phase-diagram ...   (scripts/phase_diagram.py)
     droplet-relax critical-sizes ...  (scripts/critical_sizes.py)
     droplet-relax delta-gamma ...     (scripts/delta_gamma.py)
+    droplet-relax continue ...        (scripts/continue_branch.py)
+    droplet-relax cooling ...         (scripts/cooling.py)
     droplet-relax render ...          (scripts/render.py)
 """
 from __future__ import annotations
@@ -30,6 +32,10 @@ COMMANDS = {
     "phase-diagram": ("phase_diagram", "phase_diagram.py", "the fixed-template (r, Gamma) phase diagram (Fig. 2d)"),
     "critical-sizes": ("critical_sizes", "critical_sizes.py", "critical sizes for faceting and flattening (Fig. 3)"),
     "delta-gamma": ("delta_gamma", "delta_gamma.py", "Delta-gamma(R): predict it, or fit Y and 1/H0 (Fig. 1f)"),
+    "continue": ("continuation", "continue_branch.py",
+                 "follow a branch of certified minima in one parameter: critical points, jumps, hysteresis"),
+    "cooling": ("cooling", "cooling.py",
+                "the sphere's first critical tension over sizes (cooling-path diagram), the relaxed Fig. 3"),
     "render": ("render", "render.py",
                "off-screen pictures and movies of runs, sweeps, branches and meshes; sigma^2 on the templates"),
 }
