@@ -799,13 +799,128 @@ def case_metric_backends(repeat):
                       f"difference {r['rel_diff_E']:.1e}, lambda_min {r['rel_diff_lambda_min']:.1e}"]}
 
 
+#: run a script (argv[1:]) and print the process's peak resident memory (kB) to stderr
+_PEAK_RSS_CODE = ("import resource, runpy, sys\n"
+                  "sys.argv = sys.argv[1:]\n"
+                  "try:\n"
+                  "    runpy.run_path(sys.argv[0], run_name='__main__')\n"
+                  "except SystemExit:\n"
+                  "    pass\n"
+                  "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n")
+
+
+def _scaling_run(out, n, upsilon, render=False):
+    """One relax_shape.py process (icosahedron -> sphere, r 0.5, Gamma 3): wall time, peak RSS, summary."""
+    script = HERE / "relax_shape.py"
+    argv = [sys.executable, "-c", _PEAK_RSS_CODE,
+            str(script), "--shape", "icosahedron", "--vertices", str(n), "--r", "0.5", "--gamma", "3",
+            "--upsilon", str(upsilon), "--out", str(out), "--quiet"] + ([] if render else ["--no-render"])
+    t = time.perf_counter()
+    r = subprocess.run(argv, capture_output=True, text=True, env=_env())
+    wall = time.perf_counter() - t
+    rss = [int(line.split()[1]) for line in r.stderr.splitlines() if line.startswith("MAXRSS")]
+    summ = json.loads((out / "summary.json").read_text())
+    return wall, (rss[-1] / 1024.0 if rss else float("nan")), summ
+
+
+def case_scaling(repeat):
+    """Icosahedron -> sphere (r 0.5, Gamma 3) to a certified minimum at 10,242 ... 655,362 vertices."""
+    from relax.workflows.evolver import evolver_available, refined_vertex_count, run_evolver
+    from shapes.templates import make_template
+
+    sizes = (10242, 40962, 163842, 655362)
+    rows, notes = [], []
+    with tempfile.TemporaryDirectory(prefix="bench_scaling_") as tmp:
+        _scaling_run(Path(tmp) / "warm", 2562, 0.0)              # compile caches warm, not timed
+        for ups, ns in ((0.0, sizes), (4.0, (40962, 163842))):
+            for n in ns:
+                wall, rss, summ = _scaling_run(Path(tmp) / f"u{ups:g}_{n}", n, ups)
+                rows.append({"vertices": n, "upsilon": ups, "wall_s": wall, "relaxation_s": summ["seconds"],
+                             "peak_MB": rss, "iterations": summ["iterations"], "status": summ["status"],
+                             "lambda_min": (summ.get("stability") or {}).get("lambda_min")})
+        evo = {}
+        if evolver_available():
+            t = make_template("icosahedron", n_vertices=642)
+            v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+            for n in (40962, 163842):
+                k = next(k for k in range(8) if refined_vertex_count(642, k) >= n)
+                t0 = time.perf_counter()
+                try:
+                    e = run_evolver(v, f, 0.5, 3.0, refinements=k, timeout=600.0)
+                    evo[n] = e["seconds"]
+                except Exception as exc:      # the cap: Evolver did not finish within 600 s
+                    evo[n] = None
+                    notes.append(f"Evolver at {n}: {type(exc).__name__} after {time.perf_counter() - t0:.0f} s "
+                                 f"(reported as > 600 s)")
+    base = [r for r in rows if r["upsilon"] == 0.0]
+    n0 = base[0]["iterations"]
+    slope = float(np.polyfit(np.log([r["vertices"] for r in base]), np.log([r["wall_s"] for r in base]), 1)[0])
+    for r in rows:
+        if r["upsilon"] == 0.0 and r["vertices"] in evo:
+            e = evo[r["vertices"]]
+            r["evolver_s"] = e
+            r["ratio_vs_evolver"] = None if e is None else r["wall_s"] / e
+    table = ["vertices  Upsilon  wall(s)  relax(s)  peak(MB)  its  status    lambda_min  Evolver(s)  ours/Evolver"]
+    for r in rows:
+        e = r.get("evolver_s", "")
+        table.append(f"{r['vertices']:8d}  {r['upsilon']:5g}  {r['wall_s']:8.1f}  {r['relaxation_s']:8.1f}  "
+                     f"{r['peak_MB']:8.0f}  {r['iterations']:3d}  {r['status']:9s} {r['lambda_min'] or float('nan'):10.4g}"
+                     f"  {('> 600' if e is None else f'{e:.1f}') if 'evolver_s' in r else '':>10s}"
+                     f"  {'' if r.get('ratio_vs_evolver') is None else format(r['ratio_vs_evolver'], '.3f'):>12s}")
+    notes = [f"log-log slope of wall time against N (Upsilon 0): {slope:.2f} (target <= 1.25); iterations "
+             f"{[r['iterations'] for r in base]} (<= 1.5 x the 10,242 count {n0}: "
+             f"{all(r['iterations'] <= 1.5 * n0 for r in base)})"] + notes + table
+    big = base[-1]
+    return {"case": "scaling", "what": "icosahedron -> sphere (r 0.5, Gamma 3) to a certified minimum, whole "
+            "relax_shape.py processes without the picture, 10,242 to 655,362 vertices (and Upsilon 4 at 40,962, "
+            "163,842) against Surface Evolver's coarse-to-fine + hessian_seek (capped at 600 s)",
+            "ours": {"median_s": big["wall_s"], "min_s": big["wall_s"], "n": 1}, "target_s": None,
+            "rows": rows, "slope": slope, "notes": notes}
+
+
+def case_continuation(repeat):
+    """A continuation step at 10,242 vertices on the Upsilon 4 sphere branch at r 10 (corrector + certificate)
+    against a cold relaxation of the icosahedron template at the same point; a 40-step branch."""
+    from relax.energy.total import Parameters
+    from relax.optimize import RelaxOptions, relax_droplet
+    from relax.options.continuation import ContinuationOptions
+    from relax.workflows.continuation import run_continuation
+    from shapes.templates import make_template
+
+    n = 10242
+    p = Parameters(10.0, 0.33, 4.0, 0.0)
+    v, f, d, dv = make_template("icosahedron", n_vertices=n).arrays()
+    relax_droplet(*make_template("icosahedron", n_vertices=642).arrays(), p)       # compiled, not timed
+    t = time.perf_counter()
+    cold = relax_droplet(v, f, d, dv, p)
+    t_cold = time.perf_counter() - t
+    with tempfile.TemporaryDirectory(prefix="bench_cont_") as tmp:
+        o = ContinuationOptions(start=0.6, stop=0.2, step=0.01, max_step=0.01, grow=1.0, vertices=n, jumps=False,
+                                max_steps=40)
+        t = time.perf_counter()
+        info = run_continuation(Path(tmp) / "b", o, p, RelaxOptions(), shape="sphere")
+        t_branch = time.perf_counter() - t
+    steps = [r for r in info["rows"] if r["kind"] == "step"]
+    per_step = t_branch / max(len(steps), 1)
+    notes = [f"cold relaxation from the icosahedron at r 10, Gamma 0.33, Upsilon 4 ({n} v): {t_cold:.1f} s "
+             f"({cold.status}, {cold.nit} its); a branch of {len(steps)} steps (Gamma 0.6 -> 0.2, dGamma 0.01) in "
+             f"{t_branch:.1f} s including its first relaxation (target <= 120 s for 40 steps): {per_step:.2f} s a "
+             f"step = {per_step / t_cold:.2f} x the cold relaxation (target <= 0.3)",
+             f"corrector iterations per step: median {statistics.median(r['iterations'] for r in steps)}"]
+    return {"case": "continuation", "what": "one continuation step (corrector + certificate) at 10,242 v, sphere "
+            "branch, r 10, Upsilon 4, against a cold relaxation of the icosahedron template at the same point",
+            "ours": {"median_s": per_step, "min_s": per_step, "n": len(steps)}, "target_s": 0.3 * t_cold,
+            "baseline": {"median_s": t_cold, "min_s": t_cold, "n": 1}, "ratio": t_cold / per_step,
+            "branch_s": t_branch, "steps": len(steps), "notes": notes}
+
+
 CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretching10k": case_stretching10k,
          "relax10k": case_relax10k, "relax2562": case_relax2562, "import": case_import,
          "startup": case_startup, "templates": case_templates, "render": case_render,
          "descriptors": case_descriptors, "vtu": case_vtu,
          "process2562": case_process2562, "process10242": case_process10242,
          "factorisations": case_factorisations, "linalg_scaling": case_linalg_scaling,
-         "metric_backends": case_metric_backends}
+         "metric_backends": case_metric_backends, "scaling": case_scaling, "continuation": case_continuation}
 
 
 def format_table(rows):
