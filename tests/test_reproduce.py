@@ -98,3 +98,42 @@ def test_job_report_is_the_prose_of_its_saved_analysis(tmp_path):
     assert "**2.0 min** wall time" in text and "| Table 1 | 40 (earlier run) |" in text
     assert "![relaxed phase diagram](sweep/relaxed_phase.png)" in text
     assert "| sphere | minimum | -90 | -99.9 → nan | -100 ± 2 | sphere-like | 1 | 0.1 | 642/2562 |" in text
+
+
+def test_the_job_report_links_the_cooling_studies_found_in_its_folder(tmp_path):
+    """A cooling diagram and a relaxed Fig. 3 written into the job folder (droplet-relax cooling
+    --out <job>/<name>) are read back into the job's analysis and quoted with their figures."""
+    from relax.io.meshio_io import write_json
+    from relax.workflows.job_analysis import cooling_studies
+    from relax.workflows.job_prose import _cooling_section, figure_index
+
+    (tmp_path / "cooling").mkdir()
+    (tmp_path / "fig3").mkdir()
+    gc = (4 * 10 - 6) / 10 ** 2  # SPEC section 6: the sphere's l = 2 mode at r = 10, Upsilon 0
+    write_json(tmp_path / "cooling" / "cooling_diagram.json",
+               {"upsilon": 0.0, "pi": 0.0, "start": 1.5, "stop": 0.1, "vertices": 2562, "seconds": 90.0,
+                "points": [{"r": 10.0, "gamma_c": gc, "mode_l": 2, "multiplicity": 5, "kind": "symmetry-breaking",
+                            "jumped_to": {"class": "prolate", "E": 1.0, "status": "minimum"}, "seconds": 90.0,
+                            "folder": "r_10"},
+                           {"r": 2.0, "gamma_c": None, "mode_l": None, "multiplicity": None, "kind": None,
+                            "jumped_to": None, "seconds": 5.0, "folder": "r_2"}]})
+    write_json(tmp_path / "fig3" / "faceting_sizes.json",
+               {"gammas": [0.33], "rs": [8, 16], "upsilon_max": 20.0, "pi": 0.0, "vertices": 642, "seconds": 60.0,
+                "curves": [{"gamma": 0.33, "upsilon": [20.0, 10.0], "r_faceted": [16.0, None], "r_lower": [None, None],
+                            "any_faceted": True, "branches": []}]})
+    (tmp_path / "sweep").mkdir()
+    found = cooling_studies(tmp_path)
+    assert [c["folder"] for c in found] == ["cooling", "fig3"]
+    assert found[0]["points"][0]["gamma_c"] == pytest.approx(0.34, rel=1e-12)
+
+    class J:
+        cooling, out, sweeps, paper_point = found, str(tmp_path), {}, None
+
+    text = "\n".join(_cooling_section(J))
+    assert "| 10 | 0.34 | 2 | 5 | symmetry-breaking | prolate (minimum) |" in text
+    assert "| 2 | stable | — | — | — | — |" in text
+    assert "Γ = 0.33: a certified faceted minimum at Υ 20: r ≥ 16." in text
+    assert "![cooling_diagram.png](cooling/cooling_diagram.png)" in text
+    idx = "\n".join(figure_index(J))
+    assert "[cooling/cooling_diagram.png](cooling/cooling_diagram.png)" in idx
+    assert "[fig3/faceting_sizes.png](fig3/faceting_sizes.png)" in idx

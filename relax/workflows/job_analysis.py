@@ -7,7 +7,9 @@ stage times.  :mod:`relax.workflows.job_prose` writes the report from it alone.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
 from shapes.names import TEMPLATE_NAMES
@@ -15,7 +17,8 @@ from shapes.names import TEMPLATE_NAMES
 from ..io.records import Record
 from ..phase.relaxed import RelaxedAnalysis
 
-__all__ = ["TABLE1_TERMS", "SweepRun", "PaperPoint", "JobAnalysis", "table1_rows", "table1_data", "load_job_analysis"]
+__all__ = ["TABLE1_TERMS", "SweepRun", "PaperPoint", "JobAnalysis", "table1_rows", "table1_data", "load_job_analysis",
+           "cooling_studies"]
 
 SCHEMA = 1
 #: Rows of the Table 1 comparison: (label, key in a table1.json row, the paper's term).
@@ -107,6 +110,10 @@ class JobAnalysis(Record):
     sweeps : dict
         ``{"main" | "gravity" | "paper": SweepRun}``.
     paper_point : PaperPoint or None
+    cooling : list of dict
+        The cooling-path studies found in the job's folder (``droplet-relax cooling --out
+        <job>/<name>``), one per folder: ``folder``, ``kind`` ("diagram" or "fig3"), ``seconds`` and
+        the per-size (diagram) or per-Γ (fig3) results (:func:`cooling_studies`).
     """
 
     out: str
@@ -119,8 +126,32 @@ class JobAnalysis(Record):
     fixed: dict
     sweeps: dict
     paper_point: Optional[PaperPoint]
+    cooling: list = field(default_factory=list)
     schema: int = SCHEMA
     NESTED = {"sweeps": ("dict", SweepRun), "paper_point": ("one", PaperPoint)}
+
+
+def cooling_studies(out):
+    """The cooling-path studies in the job folder ``out``: every sub-folder holding a
+    ``cooling_diagram.json`` (the sphere's first critical Γ over sizes) or a ``faceting_sizes.json``
+    (the relaxed Fig. 3), as :attr:`JobAnalysis.cooling` entries, sorted by folder name."""
+    found = []
+    for d in sorted(p for p in Path(out).iterdir() if p.is_dir()):
+        for name, kind in (("cooling_diagram.json", "diagram"), ("faceting_sizes.json", "fig3")):
+            if not (d / name).is_file():
+                continue
+            doc = json.loads((d / name).read_text())
+            entry = {"folder": d.name, "kind": kind, "seconds": doc.get("seconds"), "upsilon": doc.get("upsilon"),
+                     "pi": doc.get("pi"), "vertices": doc.get("vertices")}
+            if kind == "diagram":
+                entry["points"] = [{k: p.get(k) for k in ("r", "gamma_c", "mode_l", "multiplicity", "kind",
+                                                          "jumped_to")} for p in doc["points"]]
+            else:
+                entry["upsilon_max"] = doc.get("upsilon_max")
+                entry["curves"] = [{k: c.get(k) for k in ("gamma", "upsilon", "r_faceted", "r_lower", "any_faceted")}
+                                   for c in doc["curves"]]
+            found.append(entry)
+    return found
 
 
 def load_job_analysis(path):

@@ -24,6 +24,49 @@ JOB_FIGURES = (
 )
 
 
+#: The figure of each kind of cooling study (:func:`relax.workflows.job_analysis.cooling_studies`).
+COOLING_FIGURES = {"diagram": ("cooling_diagram.png", "the sphere's first critical Γ_c(r) on cooling, its mode "
+                                                      "and what it falls to (cooling-path diagram)"),
+                   "fig3": ("faceting_sizes.png", "the relaxed Fig. 3: smallest r of a certified faceted minimum "
+                                                  "and where it lies below the sphere, against Υ")}
+
+
+def _cooling_section(j):
+    """The cooling-path studies found in the job folder (``droplet-relax cooling --out <job>/<name>``)."""
+    if not j.cooling:
+        return ["", "## The cooling path", "",
+                "No cooling study in this folder. `droplet-relax cooling --r 2,4,8,16,32 --upsilon 4 --out "
+                f"{j.out}/cooling` and `droplet-relax cooling --fig3 --gamma 0.33,0.056 --out {j.out}/fig3`, then "
+                "this command again, add them here."]
+    L = ["", "## The cooling path", ""]
+    for c in j.cooling:
+        name, what = COOLING_FIGURES[c["kind"]]
+        wall = "" if c["seconds"] is None else f", {c['seconds'] / 60:.1f} min"
+        if c["kind"] == "diagram":
+            L.append(f"`{c['folder']}/` ({what}; Υ {c['upsilon']:g}, Π {c['pi']:g}, {c['vertices']} start "
+                     f"vertices{wall}):")
+            L += ["", "| r | Γ_c | mode l | multiplicity | kind | falls to |", "| --- | --- | --- | --- | --- | --- |"]
+            for p in c["points"]:
+                gc = "stable" if p["gamma_c"] is None else f"{p['gamma_c']:.5g}"
+                to = p["jumped_to"] or {}
+                fall = f"{to.get('class', '—')} ({to.get('status', '—')})" if to else "—"
+                L.append(f"| {p['r']:g} | {gc} | {p['mode_l'] if p['mode_l'] is not None else '—'} | "
+                         f"{p['multiplicity'] if p['multiplicity'] is not None else '—'} | {p['kind'] or '—'} | {fall} |")
+        else:
+            L.append(f"`{c['folder']}/` ({what}; branches in Υ from {c['upsilon_max']:g} to 0, "
+                     f"{c['vertices']} start vertices{wall}):")
+            L.append("")
+            for cv in c["curves"]:
+                if not cv["any_faceted"]:
+                    L.append(f"- Γ = {cv['gamma']:g}: no certified faceted minimum at any r and Υ of the study.")
+                    continue
+                pairs = [f"Υ {u:g}: r ≥ {f:g}" + ("" if lo is None else f" (below the sphere from r {lo:g})")
+                         for u, f, lo in zip(cv["upsilon"], cv["r_faceted"], cv["r_lower"]) if f is not None]
+                L.append(f"- Γ = {cv['gamma']:g}: a certified faceted minimum at " + "; ".join(pairs) + ".")
+        L += ["", f"![{name}]({c['folder']}/{name})", ""]
+    return L
+
+
 def budget_text(settings):
     """The vertex budget of every relaxed minimum, from the job's settings (a dict; the resolution
     options in its ``resolve`` table)."""
@@ -54,6 +97,9 @@ def figure_index(j):
     if j.paper_point is not None:
         L += [f"- [relaxed_{n}.png](relaxed_{n}.png): the {n} template relaxed at the paper's point"
               for n in j.paper_point.renders]
+    for c in j.cooling:
+        name, what = COOLING_FIGURES[c["kind"]]
+        L.append(f"- [{c['folder']}/{name}]({c['folder']}/{name}): {what}")
     return L + [""]
 
 
@@ -190,4 +236,4 @@ def _closing(j):
 def job_markdown(j):
     """The main job's whole report.md from its :class:`relax.workflows.job_analysis.JobAnalysis`."""
     return "\n".join(_intro(j) + _fixed_section(j) + _relaxed_section(j) + _paper_point_section(j)
-                     + _closing(j) + ["", *figure_index(j)]).rstrip("\n") + "\n"
+                     + _cooling_section(j) + _closing(j) + ["", *figure_index(j)]).rstrip("\n") + "\n"

@@ -45,7 +45,7 @@ from ..options.resolve import ResolveOptions
 from .sweep import sweep_relax_defaults
 from shapes.names import TEMPLATE_NAMES
 
-from .job_analysis import JobAnalysis, PaperPoint, SweepRun, table1_data, table1_rows
+from .job_analysis import JobAnalysis, PaperPoint, SweepRun, cooling_studies, table1_data, table1_rows
 from .job_prose import job_markdown, table1_markdown
 
 __all__ = ["reproduce", "JobSettings", "RELAX_POINT", "settings", "job_settings", "sweep_config"]
@@ -397,7 +397,7 @@ def _job_analysis(out, s, quick, doc, facts, sweeps, paper, stages, seconds, reu
                                                point=paper["point"], renders=list(paper["renders"]))
     return JobAnalysis(out=str(out), quick=bool(quick), settings=s.record(), seconds=seconds, stages=dict(stages),
                        reused=list(reused), table1=table1_data(doc, paper_table()), fixed=facts, sweeps=runs,
-                       paper_point=pp)
+                       paper_point=pp, cooling=cooling_studies(out))
 
 
 _SWEEP_STAGES = {"main": "relaxed diagram sweep", "gravity": "gravity slice sweep", "paper": "paper point"}
