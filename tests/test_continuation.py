@@ -54,6 +54,21 @@ def test_locator_on_a_curved_eigenvalue():
     assert abs(loc.value / mu_c - 1) <= 1e-4 and loc.solves <= 16
 
 
+def test_the_located_value_lies_in_its_bracket_when_the_lost_end_is_only_marginal():
+    """A branch lost to a `marginal` state (λ_min inside its margin, here +0.5, not certified negative)
+    and a stable side whose λ does not fall linearly (the lowest mode changes along the bracket): the
+    secant through the two ends' λ would extrapolate far outside; the value must stay in the bracket
+    (r 10, Υ 4 cooling: bracket [0.0484375, 0.0484381] reported a critical Γ of -0.034)."""
+    def lam(mu):
+        return 156.0 if mu > 0.0484376 else 0.4
+
+    a, b = 0.05, 0.046875
+    loc = locate_critical(lam, a, 40.9, b, 0.5, 1e-4, 16)
+    lo, hi = sorted(loc.bracket)
+    assert lo <= loc.value <= hi and lo >= b and hi <= a
+    assert loc.kind == "symmetry-breaking"
+
+
 def test_multiplicity_counts_the_cluster():
     assert multiplicity([-2.0, -1.99, -1.995, -2.01, -1.98, 7.0, 7.1], 0.05, 0.5) == 5
     assert multiplicity([0.001, 0.002, 0.0015, 10.0], 0.05, 0.5) == 3

@@ -194,6 +194,8 @@ def locate_critical(lam, a, la, b, lb, tol, max_solves, a_prev=None, la_prev=Non
     """
     evals = []
     kind = "symmetry-breaking" if lb is not None else "fold"
+    if lb is not None:
+        lb = min(lb, 0.0)   # a lost end not certified unstable (marginal, λ within its margin): at the root
     side = 0          # Illinois: which end was kept last (-1 a, +1 b)
     fa, fb = la, lb
     prev = (a_prev, la_prev) if a_prev is not None and la_prev is not None and la_prev > 0 else None
@@ -223,11 +225,8 @@ def locate_critical(lam, a, la, b, lb, tol, max_solves, a_prev=None, la_prev=Non
             if side == 1:
                 fa *= 0.5
             side = 1
-    if fb is not None and lb is not None:
-        value = _secant_root(a, la, b, lb)
-    else:
-        value = _fold_guess(a, la, prev, b)
-        value = min(max(value, min(a, b)), max(a, b))
+    value = _secant_root(a, la, b, lb) if lb is not None else _fold_guess(a, la, prev, b)
+    value = min(max(value, min(a, b)), max(a, b))      # the critical value lies in its bracket
     converged = abs(b - a) <= tol * max(abs(a), abs(b), 1e-300)
     return Located(value=float(value), kind=kind, bracket=(float(a), float(b)), solves=len(evals),
                    evaluations=evals, converged=bool(converged))
