@@ -371,7 +371,9 @@ class Continuation:
             if beyond:
                 pb = min(beyond, key=lambda p: abs(p - loc.value))
                 past, value = cache[pb], pb
-        src = past if past.stability else crit_state
+        # the critical mode: a saddle's unstable mode past the point, else (a fold, or a lost end that is
+        # only marginal) the softest mode of the last certified minimum, the one that went soft
+        src = past if (past.stability or {}).get("lambda_min", 1.0) < 0 else cur.result
         eig = (src.stability or {}).get("eigenvalues", []) if src is not None else []
         mult = multiplicity(eig, o.multiplicity_rtol, o.multiplicity_atol) if eig else 0
         mode_l = int(((src.stability or {}).get("mode") or {}).get("l", -1)) if src is not None else -1
