@@ -84,3 +84,12 @@ def test_statuses_are_robust_to_rounding_of_the_input():
         assert (a.status, a.final["family"]) == (b.status, b.final["family"]), (name, p, a.message, b.message)
         if a.status == "minimum":
             assert b.fun == pytest.approx(a.fun, rel=1e-8)
+
+
+def test_the_budget_message_says_what_is_unresolved():
+    """The under_resolved message named 'H_edge 0.385 > 0.5' when only the defect cores were unresolved."""
+    from relax.optimize.relaxation import _unresolved
+
+    assert _unresolved(0.385, 0.5, False) == "defect cores unresolved (H_edge 0.385 <= 0.5)"
+    assert _unresolved(0.61, 0.5, True) == "H_edge 0.61 > 0.5"
+    assert _unresolved(0.61, 0.5, False) == "H_edge 0.61 > 0.5, defect cores unresolved"

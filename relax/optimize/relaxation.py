@@ -167,6 +167,13 @@ def _merge_refinements(first, second):
                                                                           second.old_to_new[first.old_to_new], -1))
 
 
+
+def _unresolved(h, target, cores):
+    """What is not resolved, in words: ``H_edge`` above the target and/or the defect cores."""
+    if h > target:
+        return f"H_edge {h:.3g} > {target:g}" + ("" if cores else ", defect cores unresolved")
+    return f"defect cores unresolved (H_edge {h:.3g} <= {target:g})"
+
 class Relaxation:
     """One relaxation: its state and its units of work (see the module docstring).
 
@@ -435,12 +442,12 @@ class Relaxation:
         if h <= o.target and cores:
             return None
         if len(P) >= o.max_vertices:
-            return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g}" + ("" if cores else
-                         ", defect cores unresolved") + f" at {len(P)} vertices, the budget of {o.max_vertices}")
+            return Event("budget_spent", f"{why}: {_unresolved(h, o.target, cores)} at {len(P)} vertices, the budget "
+                                         f"of {o.max_vertices}")
         e_before = float(self.lstate.f)
         rr, dv = self._refined_mesh(P, self.faces, self.dv, passes=1)
         if rr.n_split == 0 and rr.n_collapsed == 0:
-            return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g} and the mesh cannot be refined "
+            return Event("budget_spent", f"{why}: {_unresolved(h, o.target, cores)} and the mesh cannot be refined "
                                          f"further ({rr.message})")
         faces = np.ascontiguousarray(rr.faces, dtype=np.int64)
         h2, cores2 = self.resolution(rr.vertices, faces, dv)
