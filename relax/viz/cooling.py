@@ -54,16 +54,27 @@ def plot_cooling_diagram(doc, path=None, table_vertices=10242):
                 continue
             j = p.get("jumped_to") or {}
             ax.plot([p["r"]], [p["gamma_c"]], "o", color="#d62728", ms=4)
-            ax.annotate(f"l = {p['mode_l']} ×{p['multiplicity']}\n→ {j.get('class', '?')}", (p["r"], p["gamma_c"]),
-                        textcoords="offset points", xytext=(4, 2), fontsize=5)
+            below = sum(q["gamma_c"] is not None for q in pts[:pts.index(p)]) % 2   # alternate, not to overlap
+            ax.annotate(f"l = {p['mode_l']} ×{p['multiplicity']}, {p.get('kind') or '?'}\n→ {j.get('class', '?')} "
+                        f"({j.get('status', '?')})", (p["r"], p["gamma_c"]),
+                        textcoords="offset points", xytext=(4, -14 if below else 2), fontsize=5)
         ax.set_xscale("log")
+        ax.set_xlim(rr[0], rr[-1])
+        # the sizes of the study as plain tick labels (log minor labels overlap on a short range)
+        from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
+
+        ax.xaxis.set_major_locator(FixedLocator(sorted(set(rs.tolist()))))
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_yscale("log")
         ax.set_ylim(doc["stop"] * 0.7, doc["start"] * 1.3)
         ax.set_xlabel(r"$r = H_0 R$")
         ax.set_ylabel(r"$\Gamma$")
         ax.set_title(rf"sphere's first critical $\Gamma_c(r)$, $\Upsilon = {doc['upsilon']:g}$, $\Pi = {doc['pi']:g}$",
                      fontsize=7)
-        ax.legend(fontsize=4.5, loc="lower left", ncol=2)
+        # below the axes, so that it hides no point, arrow or label
+        ax.legend(fontsize=4.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
         if path is not None:
             save_figure(fig, path)
     return fig
