@@ -147,3 +147,35 @@ def test_a_jump_records_both_pushes_and_what_they_reach(tmp_path):
     meta = json.loads((tmp_path / "j" / "continuation.json").read_text())
     assert meta["continue"]["vertices"] == 642 and "provenance" in meta
     assert (tmp_path / "j" / "branch.pvd").exists() and len(list((tmp_path / "j" / "steps").glob("*.vtu"))) == len(rows)
+
+
+def test_a_branch_without_a_certified_first_state_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch):
+    """The relaxed Fig. 3 stopped with an error when one template had no certified minimum at Υ 20
+    (Γ 0.056, r 8: under_resolved); now the branch records why, a rerun reuses that, and the
+    diagram's report says it instead of 'stable'."""
+    import json
+
+    from relax.workflows import cooling
+    from relax.workflows.continuation import NoStartingMinimum
+
+    calls = []
+
+    def refuse(folder, *a, **k):
+        calls.append(folder)
+        raise NoStartingMinimum("the first state at upsilon = 20 is not a certified minimum", "under_resolved",
+                                "budget spent")
+
+    monkeypatch.setattr(cooling, "_run_branch", refuse)
+    folder = tmp_path / "gamma_0.056" / "icosahedron_r_8"
+    info = cooling._branch(folder, None, None, None, "icosahedron")
+    assert info == {"critical": [], "no_start": {"status": "under_resolved", "message": "budget spent"}}
+    assert json.loads((folder / "no_start.json").read_text())["status"] == "under_resolved"
+    assert cooling._branch(folder, None, None, None, "icosahedron") == info and len(calls) == 1
+    assert cooling._classes(folder) == []
+
+    doc = {"upsilon": 4.0, "pi": 0.0, "start": 2.0, "stop": 0.01, "vertices": 642, "seconds": 1.0,
+           "points": [{"r": 8.0, "no_start": info["no_start"], "gamma_c": None, "mode_l": None, "multiplicity": None,
+                       "kind": None, "jumped_to": None, "solves": None, "seconds": 1.0, "folder": "r_8"}]}
+    (tmp_path / "cooling_diagram.json").write_text(json.dumps(doc))
+    text = cooling.write_cooling_report(tmp_path).read_text()
+    assert "| 8 | no certified sphere at Γ 2 (under_resolved) |" in text and "| 8 | stable" not in text

@@ -47,6 +47,9 @@ def plot_cooling_diagram(doc, path=None, table_vertices=10242):
                 if ok.any():
                     ax.plot(rr[ok], g[ok], ls, color=col, lw=0.8, label=f"{a[:3]}–{b[:3]}, {label}")
         for p in pts:
+            if p.get("no_start"):
+                ax.text(p["r"], doc["start"], "no\nstart", fontsize=5, ha="center", va="top", color="#777777")
+                continue
             if p["gamma_c"] is None:
                 ax.annotate("", xy=(p["r"], doc["stop"]), xytext=(p["r"], doc["stop"] * 3),
                             arrowprops=dict(arrowstyle="->", color="#2e8b57", lw=1.0))

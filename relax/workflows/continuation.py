@@ -75,6 +75,14 @@ class ContinuationError(OptionError):
     """A continuation that cannot run (named option, reason)."""
 
 
+class NoStartingMinimum(ContinuationError):
+    """The first state of a branch is not a certified minimum (``status`` and ``message`` say what it is)."""
+
+    def __init__(self, text, status, message):
+        super().__init__(text)
+        self.status, self.message = status, message
+
+
 # ---------------------------------------------------------------------------
 # rows
 # ---------------------------------------------------------------------------
@@ -474,8 +482,8 @@ def run_continuation(out, options, params, relax_options=None, *, shape="sphere"
     names = directions(options)
     if state is None:
         if first.status != "minimum":
-            raise ContinuationError(f"the first state at {options.param} = {options.start:g} is not a certified "
-                                    f"minimum ({first.status}: {first.message})")
+            raise NoStartingMinimum(f"the first state at {options.param} = {options.start:g} is not a certified "
+                                    f"minimum ({first.status}: {first.message})", first.status, first.message)
         cur, prev, ds, done = Point(options.start, first, 0), None, options.step, []
         cont._record(cur, names[0], "start")
         cont._save(cur, prev, ds, names[0], done)

@@ -28,7 +28,7 @@ from ..energy.total import Parameters
 from ..io.meshio_io import write_json
 from ..optimize import RelaxOptions
 from ..options.continuation import ContinuationOptions
-from .continuation import ContinuationError, read_branch, run_continuation
+from .continuation import ContinuationError, NoStartingMinimum, read_branch, run_continuation
 
 __all__ = ["cooling_diagram", "faceting_sizes"]
 
@@ -41,7 +41,23 @@ def _relax_defaults(vertices):
 
 
 def _branch(folder, options, params, relax_options, shape):
-    """A branch folder computed, or finished when interrupted, or reused when complete."""
+    """A branch folder computed, or finished when interrupted, or reused when complete.  A branch whose
+    first state is not a certified minimum is an answer too: ``{"critical": [], "no_start": {"status",
+    "message"}}``, kept in the folder's ``no_start.json`` (a rerun reuses it)."""
+    mark = folder / "no_start.json"
+    if mark.exists():
+        return {"critical": [], "no_start": json.loads(mark.read_text())}
+    try:
+        return _run_branch(folder, options, params, relax_options, shape)
+    except NoStartingMinimum as exc:
+        log.warning("%s: %s", folder, exc)
+        folder.mkdir(parents=True, exist_ok=True)
+        note = {"status": exc.status, "message": exc.message}
+        write_json(mark, note, overwrite=True)
+        return {"critical": [], "no_start": note}
+
+
+def _run_branch(folder, options, params, relax_options, shape):
     done = folder / "continuation.json"
     if done.exists() and (folder / "branch.csv").exists():
         state = folder / "state.npz"
@@ -77,7 +93,7 @@ def cooling_diagram(out, rs, upsilon=4.0, pi=0.0, start=2.0, stop=0.01, vertices
         folder = out / f"r_{r:g}"
         info = _branch(folder, o, Parameters(float(r), start, upsilon, pi), ro, "sphere")
         c = info["critical"][0] if info["critical"] else None
-        points.append({"r": float(r), "gamma_c": None if c is None else c["value"],
+        points.append({"r": float(r), "no_start": info.get("no_start"), "gamma_c": None if c is None else c["value"],
                        "mode_l": None if c is None else c["mode_l"],
                        "multiplicity": None if c is None else c["multiplicity"],
                        "kind": None if c is None else c["kind"], "jumped_to": None if c is None else c["jumped_to"],
@@ -95,6 +111,8 @@ def cooling_diagram(out, rs, upsilon=4.0, pi=0.0, start=2.0, stop=0.01, vertices
 
 
 def _classes(folder):
+    if not (folder / "branch.csv").exists():        # no certified first state (no_start.json)
+        return []
     rows = [r for r in read_branch(folder) if r["kind"] in ("start", "step")]
     return [(float(r["value"]), r["class"], float(r["E"]), float(r["lambda_min"]), int(r["mode_l"])) for r in rows]
 
@@ -124,7 +142,7 @@ def faceting_sizes(out, gammas, rs, upsilon_max=20.0, pi=0.0, vertices=2562, ste
                 folder = out / f"gamma_{g:g}" / f"{shape}_r_{r:g}"
                 info = _branch(folder, o, Parameters(float(r), float(g), upsilon_max, pi), ro, shape)
                 rec[shape] = {"folder": str(folder.relative_to(out)), "points": _classes(folder),
-                              "critical": info["critical"]}
+                              "critical": info["critical"], "no_start": info.get("no_start")}
             branches.append(rec)
             if progress is not None:
                 progress(g, rec)
@@ -176,6 +194,8 @@ def write_cooling_report(out):
         for p in d["points"]:
             j = p.get("jumped_to") or {}
             gc = "stable down to %g" % d["stop"] if p["gamma_c"] is None else f"{p['gamma_c']:.5g}"
+            if p.get("no_start"):
+                gc = f"no certified sphere at Γ {d['start']:g} ({p['no_start']['status']})"
             L.append(f"| {p['r']:g} | {gc} | {p['mode_l'] if p['mode_l'] is not None else '—'} | "
                      f"{p['multiplicity'] if p['multiplicity'] is not None else '—'} | {p['kind'] or '—'} | "
                      f"{j.get('class', '—')} ({j.get('status', '—')}) | {p['seconds']:.0f} |")
@@ -201,6 +221,10 @@ def write_cooling_report(out):
                 for b in c["branches"]:
                     cls = sorted({p[1] for p in b["icosahedron"]["points"]})
                     l6 = [p for p in b["sphere"]["points"] if p[4] == 6]
+                    if b["icosahedron"].get("no_start"):
+                        ev.append(f"r {b['r']:g}: the icosahedron template keeps no certified minimum at "
+                                  f"Υ {d['upsilon_max']:g} ({b['icosahedron']['no_start']['status']})")
+                        continue
                     ev.append(f"r {b['r']:g}: the icosahedron's branch is {'/'.join(cls) or 'empty'}"
                               + (f", the sphere's softest mode l = 6 at {len(l6)} of {len(b['sphere']['points'])} "
                                  "steps" if b["sphere"]["points"] else ""))

@@ -145,7 +145,7 @@ def cooling_studies(out):
                      "pi": doc.get("pi"), "vertices": doc.get("vertices")}
             if kind == "diagram":
                 entry["points"] = [{k: p.get(k) for k in ("r", "gamma_c", "mode_l", "multiplicity", "kind",
-                                                          "jumped_to")} for p in doc["points"]]
+                                                          "jumped_to", "no_start")} for p in doc["points"]]
             else:
                 entry["upsilon_max"] = doc.get("upsilon_max")
                 entry["curves"] = [{k: c.get(k) for k in ("gamma", "upsilon", "r_faceted", "r_lower", "any_faceted")}

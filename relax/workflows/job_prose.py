@@ -48,6 +48,8 @@ def _cooling_section(j):
             L += ["", "| r | Γ_c | mode l | multiplicity | kind | falls to |", "| --- | --- | --- | --- | --- | --- |"]
             for p in c["points"]:
                 gc = "stable" if p["gamma_c"] is None else f"{p['gamma_c']:.5g}"
+                if p.get("no_start"):
+                    gc = f"no certified start ({p['no_start']['status']})"
                 to = p["jumped_to"] or {}
                 fall = f"{to.get('class', '—')} ({to.get('status', '—')})" if to else "—"
                 L.append(f"| {p['r']:g} | {gc} | {p['mode_l'] if p['mode_l'] is not None else '—'} | "
