@@ -64,6 +64,8 @@ def _run_branch(folder, options, params, relax_options, shape):
         try:
             info = run_continuation(folder, options, params, relax_options, shape=shape, resume=True)
             return info
+        except NoStartingMinimum:
+            raise
         except ContinuationError as exc:
             if state.exists():
                 raise
