@@ -94,12 +94,9 @@ def cooling_diagram(out, rs, upsilon=4.0, pi=0.0, start=2.0, stop=0.01, vertices
                                 max_critical=1, jumps=jumps)
         folder = out / f"r_{r:g}"
         info = _branch(folder, o, Parameters(float(r), start, upsilon, pi), ro, "sphere")
-        c = info["critical"][0] if info["critical"] else None
-        points.append({"r": float(r), "no_start": info.get("no_start"), "gamma_c": None if c is None else c["value"],
-                       "mode_l": None if c is None else c["mode_l"],
-                       "multiplicity": None if c is None else c["multiplicity"],
-                       "kind": None if c is None else c["kind"], "jumped_to": None if c is None else c["jumped_to"],
-                       "solves": None if c is None else c["solves"],
+        c = info["critical"][0] if info["critical"] else {}
+        points.append({"r": float(r), "no_start": info.get("no_start"), "gamma_c": c.get("value"),
+                       **{k: c.get(k) for k in ("mode_l", "multiplicity", "kind", "jumped_to", "solves")},
                        "seconds": time.perf_counter() - t, "folder": folder.name})
         if progress is not None:
             progress(points[-1])
