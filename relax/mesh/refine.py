@@ -157,6 +157,30 @@ class Resolution:
     H_edge_global: float
 
 
+def edge_curvature(vertices, faces, edges, H=None):
+    """``max(|H_i|, |H_j|) |x_i - x_j|`` of each edge ``(i, j)`` in ``edges`` (the per-edge H_edge).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    edges : (e, 2) int64
+        Unique edges (a caller that checks the same mesh often keeps them).
+    H : (n,) float64, optional
+        The signed mean curvature per vertex (computed when not given).
+
+    Returns
+    -------
+    per_edge : (e,) float64
+    lengths : (e,) float64
+    """
+    if H is None:
+        H = mean_curvature(vertices, faces)
+    aH = np.abs(H)
+    L = _edge_lengths(vertices, edges)
+    return np.maximum(aH[edges[:, 0]], aH[edges[:, 1]]) * L, L
+
+
 def resolution_metric(vertices, faces):
     """Per-edge and global ``|H| x edge length`` of a closed mesh.
 
@@ -186,9 +210,8 @@ def resolution_metric(vertices, faces):
     areas = mixed_voronoi_areas(V, F)
     H = mean_curvature(V, F, areas=areas)
     edges, face_edge = _edges(F, len(V))
-    L = _edge_lengths(V, edges)
+    per_edge, L = edge_curvature(V, F, edges, H)
     aH = np.abs(H)
-    per_edge = np.maximum(aH[edges[:, 0]], aH[edges[:, 1]]) * L
     # the definition of relax.mesh.descriptors.shape_descriptors()["H_edge"] (the mean is
     # over the first edge of every face), without the descriptors' other, costlier work
     glob = aH.max() * np.mean(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1))

@@ -336,6 +336,7 @@ class Relaxation:
         ``|H| x edge`` and whether every edge near a defect core meets ``core_edge`` (not checked,
         True, with ``cores=False``)."""
         from ..mesh.base import unique_edges
+        from ..mesh.refine import edge_curvature
 
         P = self.physical() if P is None else P
         faces = self.faces if faces is None else faces
@@ -344,9 +345,8 @@ class Relaxation:
         if self._edge_cache is None or self._edge_cache[0] != key:
             self._edge_cache = (key, unique_edges(faces)[0])
         E = self._edge_cache[1]
-        aH = np.abs(geo.mean_curvature(P, faces))
-        L = np.linalg.norm(P[E[:, 1]] - P[E[:, 0]], axis=1)
-        h = float(np.max(np.maximum(aH[E[:, 0]], aH[E[:, 1]]) * L))
+        per_edge, L = edge_curvature(P, faces, E)
+        h = float(np.max(per_edge))
         ok = True
         field = self._size_field(CORE_SLACK) if cores else None
         if field is not None:
