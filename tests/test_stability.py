@@ -236,6 +236,55 @@ def test_lobpcg_matches_a_dense_generalized_eigendecomposition():
     np.testing.assert_allclose(vec.T @ (m.M[:, None] * vec), np.eye(12), atol=1e-8)
 
 
+def _dense_problem():
+    res = relaxed("sphere", 642, Parameters(0.5, 3.0), certify=False)
+    P, F = res.x, res.faces
+    obj = DropletObjective(P, F, None, None, Parameters(0.5, 3.0), V0, None)
+    m = BendingMetric(P, F, obj.normals, Parameters(0.5, 3.0))
+    edge = float(np.mean(np.linalg.norm(P[F[:, 0]] - P[F[:, 1]], axis=1)))
+    u0 = obj.initial_u()
+    H = np.column_stack([hessian_vector_fd(obj, u0, e, edge) for e in np.eye(len(P))])
+    H = 0.5 * (H + H.T)
+    Z = sla.null_space(m.MY.T)
+    w, C = sla.eigh(Z.T @ H @ Z, Z.T @ (m.M[:, None] * Z))
+    return H, m, w, Z @ C
+
+
+def test_a_warm_start_from_nearby_modes_certifies_in_one_iteration():
+    """From the modes of a perturbed Hessian (a continuation's previous step) the block is decided after
+    one iteration, at a third of the cold products, with every eigenvalue within its residual bound."""
+    H, m, dense, vecs = _dense_problem()
+    rng = np.random.default_rng(7)
+    E = rng.standard_normal(H.shape)
+    d = np.sqrt(m.M)        # a perturbation of about 3 % of λ_1 in the area metric
+    Hn = H + 0.02 * abs(dense[0]) * d[:, None] * (E + E.T) / (2.0 * np.sqrt(len(H))) * d[None, :]
+    count = {"n": 0}
+
+    def hv(V):
+        count["n"] += V.shape[1]
+        return Hn @ V
+
+    Zn = sla.null_space(m.MY.T)
+    exact = sla.eigvalsh(Zn.T @ Hn @ Zn, Zn.T @ (m.M[:, None] * Zn))[:8]
+    lam_c, _, res_c, it_c = lowest_eigenpairs(hv, m, 8, tol=1e-4, decide=0.0)
+    cold = count["n"]
+    count["n"] = 0
+    lam_w, _, res_w, it_w = lowest_eigenpairs(hv, m, 8, tol=1e-4, decide=0.0, start=vecs[:, :8])
+    assert it_w == 1 and it_c >= 5
+    assert count["n"] <= 0.4 * cold, (count["n"], cold)
+    assert abs(lam_w[0] - exact[0]) <= res_w[0] and abs(lam_c[0] - exact[0]) <= res_c[0]
+    assert res_w[0] < 0.05 * abs(exact[0])       # the sign decided with a wide margin
+
+
+def test_a_mode_missing_from_the_start_block_is_still_found():
+    """Started from the modes 2-9 (the lowest left out), the random columns and the iterations find the
+    lowest eigenvalue: the warm start steers, it does not decide."""
+    H, m, dense, vecs = _dense_problem()
+    lam, _, _, _ = lowest_eigenpairs(lambda V: H @ V, m, 8, tol=1e-8, decide=None, maxiter=200,
+                                     start=vecs[:, 1:9])
+    np.testing.assert_allclose(lam, dense[:8], rtol=1e-6)
+
+
 def test_harmonic_degrees_of_exact_harmonics():
     from scipy.special import sph_harm_y
 
