@@ -127,6 +127,27 @@ def test_an_interrupted_branch_resumes_to_the_same_branch_csv(tmp_path):
     assert (tmp_path / "part" / "branch.csv").read_bytes() == (tmp_path / "full" / "branch.csv").read_bytes()
 
 
+def test_a_resumed_branch_with_stretching_repeats_the_warm_started_arithmetic(tmp_path):
+    """With stretching the corrector carries the stress solver, the orders and the certificate's modes
+    from step to step; the branch's state holds them, so a resumed branch writes the same bytes."""
+    o = ContinuationOptions(start=0.6, stop=0.48, step=0.06, max_step=0.06, vertices=642, jumps=False)
+    p = Parameters(10.0, 0.6, 4.0, 0.0)
+    full = run_continuation(tmp_path / "full", o, p, shape="sphere")
+    steps = [r for r in full["rows"] if r["kind"] == "step"]
+    assert len(steps) == 2 and all(r["status"] == "minimum" for r in steps)
+
+    def stop_after(k):
+        def progress(row):
+            if row["row"] >= k:
+                raise _Stop()
+        return progress
+
+    with pytest.raises(_Stop):
+        run_continuation(tmp_path / "part", o, p, shape="sphere", progress=stop_after(2))
+    run_continuation(tmp_path / "part", o, p, shape="sphere", resume=True)
+    assert (tmp_path / "part" / "branch.csv").read_bytes() == (tmp_path / "full" / "branch.csv").read_bytes()
+
+
 def test_a_jump_records_both_pushes_and_what_they_reach(tmp_path):
     """r = 10, Υ = 0 at 642 vertices: past Γ_c the sphere is pushed along ±Y20 (prolate, oblate); each end is
     a row with a named status, and critical.json says what the droplet fell to."""

@@ -112,6 +112,12 @@ class WarmStart:
         refactorised).
     colouring : tuple or None
         The Hessian assembly's colouring of the mesh.
+    stress_perm : (n,) int64 or None
+        The stress solver's elimination order (a run without the solver itself factorises anew
+        in this order, skipping the nested dissection).
+    modes : (n, k) float64 or None
+        The last certificate's eigenvectors (normal displacements): the next run's eigensolver
+        starts its block from them, so a nearby state is certified in a few iterations.
     """
 
     faces: np.ndarray
@@ -120,6 +126,8 @@ class WarmStart:
     stress_solver: object
     metric_order: np.ndarray
     colouring: tuple | None
+    stress_perm: np.ndarray | None = None
+    modes: np.ndarray | None = None
 
     def fits(self, faces, defect_vertices, defects):
         """Whether this belongs to the same mesh and defects."""
@@ -296,12 +304,15 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
 def _result(run, status, message, seconds):
     P = run.physical()
     kept = {}
-    final = record(P, run.faces, run.defects, run.dv, run.params, run.z_wall, keep=kept)
+    perm = None if run.obj.stress_solver is None else run.obj.stress_solver.perm
+    final = record(P, run.faces, run.defects, run.dv, run.params, run.z_wall, keep=kept, perm=perm)
     upk = {"count": len(run.upkeeps), "energy_change": float(sum(r["energy_change"] for r in run.upkeeps)),
            "flips": sum(r["flips"] for r in run.upkeeps), "splits": sum(r["splits"] for r in run.upkeeps),
            "collapses": sum(r["collapses"] for r in run.upkeeps), "records": list(run.upkeeps)}
+    modes = run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None
     warm = WarmStart(faces=run.faces, defect_vertices=run.dv, defects=run.defects, stress_solver=run.obj.stress_solver,
-                     metric_order=run._order, colouring=run._colouring)
+                     metric_order=run._order, colouring=run._colouring, stress_perm=perm,
+                     modes=None if modes is None else modes[0])
     h, cores = run.resolution(P)
     resolution = {"H_edge": float(h), "cores_resolved": bool(cores), "target": run.opt.target,
                   "resolved": bool(h <= run.opt.target and cores)}
@@ -313,7 +324,7 @@ def _result(run, status, message, seconds):
         stability=run.stability, saddles=list(run.saddles), upkeep=upk, work=run.work.report(),
         history=list(run.history), stress=kept.get("stress"), warm=warm, transitions=list(run.transitions),
         refinements=list(run.refinements), resolution=resolution,
-        modes=run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None)
+        modes=modes)
 
 
 def relax_from(previous, params: Parameters, options=None, *, vertices=None, callback=None, phi=None):

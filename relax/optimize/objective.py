@@ -18,11 +18,12 @@ from ..mesh.descriptors import classify_shape, shape_descriptors
 __all__ = ["DropletObjective", "evaluate_terms", "record"]
 
 
-def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None, keep=None):
+def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None, keep=None, perm=None):
     """The five raw terms of a mesh (E_H signed), E_G from ``z_wall`` (default max z).
 
     ``keep``: a dict that receives the stress solution under ``"stress"`` (for output fields,
-    so that they need no second solve).
+    so that they need no second solve).  ``perm``: an elimination order of the mesh for the
+    stress solve (:func:`relax.stress.poisson.solve_stress`).
 
     Returns
     -------
@@ -34,7 +35,7 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
     if defects is not None:
         from ..stress.poisson import solve_stress
 
-        res = solve_stress(vertices, faces, defects, defect_vertices, phi=phi)
+        res = solve_stress(vertices, faces, defects, defect_vertices, phi=phi, perm=perm)
         out["E_S"], out["Phi"] = float(res.energy), float(res.phi)
         if keep is not None:
             keep["stress"] = res
@@ -69,7 +70,7 @@ class DropletObjective:
     """
 
     def __init__(self, base, faces, defects, defect_vertices, params: Parameters, volume, z_wall, phi=None,
-                 motion="normal", stress_state=None, stress_solver=None):
+                 motion="normal", stress_state=None, stress_solver=None, stress_perm=None):
         if motion not in ("normal", "full"):
             raise ValueError(f"motion must be 'normal' or 'full', got {motion!r}")
         self.motion = motion
@@ -104,7 +105,8 @@ class DropletObjective:
                 self.stress_solver = StressSolver.from_state(self.faces, defects, self.defect_vertices,
                                                              stress_state, leaf=LEAF)
             else:
-                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF)
+                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF,
+                                                  perm=stress_perm)
 
     def stress_state(self):
         """Plain-array state of the stress solver (None without stretching)."""
@@ -239,10 +241,10 @@ class DropletObjective:
         return float(np.abs(G).max() / area)
 
 
-def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None):
-    """Terms, total energy, descriptors and family of a physical state (``keep``: see evaluate_terms)."""
+def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None, perm=None):
+    """Terms, total energy, descriptors and family of a physical state (``keep``, ``perm``: see evaluate_terms)."""
     zw = z_wall if (z_wall is not None and params.pi > 0) else None
-    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep)
+    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep, perm=perm)
     t = {k: terms[k] for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
     if not np.isfinite(t["E_S"]):
         t["E_S"] = 0.0

@@ -196,6 +196,7 @@ class Relaxation:
         self.history, self.saddles, self.upkeeps = [], [], []
         self.transitions, self.refinements = [], []
         self.modes = None             # (vectors (n, k), normals (n, 3)) of the last certificate
+        self.eig_start = None         # (n, k) a warm start's modes: the eigensolver's start block on their mesh
         self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
@@ -217,18 +218,21 @@ class Relaxation:
         if self.opt.refine:
             X, f = self._resolve_start(X, f)
         self.faces = f
-        self.initial = record(X, f, self.defects, self.dv, self.params, self.z_wall)
-        self.family = self.initial["family"]
-        self._set_mesh_scales(X, f)
-        solver = None
+        solver = perm = None
         if warm is not None and warm.fits(f, self.dv, self.defects):
             self._mesh_key, self._order, self._colouring = f.tobytes(), warm.metric_order, warm.colouring
             solver = warm.stress_solver
-        self._build(X, stress_solver=solver)
+            perm = getattr(warm, "stress_perm", None)
+            if warm.modes is not None and len(warm.modes) == len(X):
+                self.eig_start = np.array(warm.modes, dtype=np.float64)
+        self.initial = record(X, f, self.defects, self.dv, self.params, self.z_wall, perm=perm)
+        self.family = self.initial["family"]
+        self._set_mesh_scales(X, f)
+        self._build(X, stress_solver=solver, stress_perm=perm)
         self.lstate = new_state(self.obj, self.obj.project(self.obj.initial_u()))
         self.work.nfev += 1
 
-    def _build(self, base, stress_solver=None, stress_state=None):
+    def _build(self, base, stress_solver=None, stress_state=None, stress_perm=None):
         """Objective and metric on a new base.
 
         On the same mesh (a re-base: ``stress_solver`` given) the stress solver, the metric's
@@ -239,8 +243,10 @@ class Relaxation:
             self._mesh_key = self.faces.tobytes()
             self._order = None
             self._colouring = None
+            self.eig_start = None
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
-                                    phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
+                                    phi=self.phi, stress_state=stress_state, stress_solver=stress_solver,
+                                    stress_perm=stress_perm)
         if self.opt.refine:
             cap = max(STEP_CAP * self.opt.target, 1.01 * self.resolution(self.obj.base, cores=False)[0])
             self.obj.admissible = lambda P: self.resolution(P, cores=False)[0] <= cap
@@ -779,7 +785,7 @@ class Relaxation:
         apply, op = self.hessian_operator(metric, free)
         seed = 1000003 * len(self.saddles) + self.ctl.nit
         rec, vectors = certificate(self.physical(), apply, metric, k=o.eigenvalues, margin=o.eig_margin, tol=o.eig_tol,
-                                maxiter=o.eig_maxiter, seed=seed, decide=o.eig_decide)
+                                   maxiter=o.eig_maxiter, seed=seed, decide=o.eig_decide, start=self.eig_start)
         self.work.hv_eigen += op.n_products
         rec["iteration"] = self.ctl.nit
         rec["energy"] = float(self.lstate.f)
@@ -886,6 +892,8 @@ class Relaxation:
             # the metric's elimination order comes from the positions where this mesh was first
             # factorised (it is kept across re-bases): a resumed run must use the same one
             arrays["metric_order"] = np.array(self._order)
+        if self.eig_start is not None:
+            arrays["eig_start"] = np.array(self.eig_start)
         for k, a in self.lstate.to_arrays().items():
             arrays["lbfgs_" + k] = a
         meta = {"V0": self.V0, "z_wall": self.z_wall, "edge0": self.edge0, "area0": self.area0,
@@ -923,4 +931,6 @@ class Relaxation:
             self._mesh_key = self.faces.tobytes()
             self._order, self._colouring = np.array(a["metric_order"], dtype=np.int64), None
         self._build(np.array(a["base"], dtype=np.float64), stress_state=state.get("stretching"))
+        if "eig_start" in a:
+            self.eig_start = np.array(a["eig_start"], dtype=np.float64)
         self.lstate = LBFGSState.from_arrays({k[6:]: v for k, v in a.items() if k.startswith("lbfgs_")})

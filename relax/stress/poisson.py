@@ -499,7 +499,7 @@ class StressSolver:
         return res.energy, g, res
 
 
-def solve_stress(vertices, faces, defects, defect_vertices, phi=None):
+def solve_stress(vertices, faces, defects, defect_vertices, phi=None, perm=None):
     """Solve ``lap sigma = eta - K``, ``int sigma dA = 0`` on a closed mesh.
 
     Parameters
@@ -513,6 +513,9 @@ def solve_stress(vertices, faces, defects, defect_vertices, phi=None):
         Vertex carrying each defect.
     phi : float, optional
         Screening flux; optimal when omitted.
+    perm : (n,) int64, optional
+        An elimination order of this mesh to use (e.g. a solver's ``perm`` on the same faces)
+        instead of computing one by nested dissection; the solution changes only by rounding.
 
     Returns
     -------
@@ -541,4 +544,4 @@ def solve_stress(vertices, faces, defects, defect_vertices, phi=None):
     >>> round(opt.phi, 2), round(opt.energy, 4), round(opt.energy_at(0.0), 3)
     (0.65, 0.0031, 0.023)
     """
-    return StressSolver(vertices, faces, defects, defect_vertices).solve(vertices, phi)
+    return StressSolver(vertices, faces, defects, defect_vertices, perm=perm).solve(vertices, phi)

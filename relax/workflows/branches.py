@@ -127,19 +127,64 @@ class Corrector:
     options : RelaxOptions
     """
 
-    def __init__(self, defects, params, name, options):
+    def __init__(self, defects, params, name, options, warm=None):
         self.defects = defects
         self.params = params
         self.name = name
         self.options = options
         self.solves = 0
+        self.warm = warm
 
     def __call__(self, point, value, X, escape=False):
-        """Relax from ``X`` (on ``point``'s mesh) at ``value``; escape off unless asked."""
+        """Relax from ``X`` (on ``point``'s mesh) at ``value``; escape off unless asked.
+
+        Every call starts from the last one's :class:`~relax.optimize.minimize.WarmStart` when it is
+        on the same mesh: the stress solver (its kept factor and guesses), the metric's elimination
+        order, the Hessian colouring and the certificate's modes (its eigensolver starts from them,
+        so a small step is certified in one or two iterations).  The warm start is part of the
+        branch's state (:meth:`warm_state`), so a resumed branch repeats the same arithmetic.
+        """
         self.solves += 1
         opts = replace(self.options, escape=bool(escape))
-        return relax_droplet(X, point.faces, self.defects, point.result.defect_vertices,
-                             with_param(self.params, self.name, value), opts)
+        res = relax_droplet(X, point.faces, self.defects, point.result.defect_vertices,
+                            with_param(self.params, self.name, value), opts, warm=self.warm)
+        self.warm = getattr(res, "warm", None)
+        return res
+
+    def warm_state(self):
+        """The warm start as plain arrays (for a checkpoint), or an empty dict."""
+        w = self.warm
+        if w is None:
+            return {}
+        out = {"faces": np.array(w.faces)}
+        for key, a in (("dv", w.defect_vertices), ("order", w.metric_order), ("modes", w.modes),
+                       ("stress_perm", w.stress_perm)):
+            if a is not None:
+                out[key] = np.array(a)
+        if w.stress_solver is not None:
+            out.update({f"solver_{k}": np.asarray(v) for k, v in w.stress_solver.get_state().items()})
+        return out
+
+    def set_warm_state(self, arrays):
+        """Rebuild the warm start from :meth:`warm_state` (none when empty)."""
+        if "faces" not in arrays:
+            self.warm = None
+            return
+        from ..energy.stretching import LEAF
+        from ..optimize.minimize import WarmStart
+        from ..stress.poisson import StressSolver
+
+        def get(key, dtype):
+            return np.array(arrays[key], dtype=dtype) if key in arrays else None
+
+        faces, dv = get("faces", np.int64), get("dv", np.int64)
+        solver = None
+        if "solver_perm" in arrays:   # the kept factor is recomputed from its anchor, bit for bit
+            state = {k[7:]: np.asarray(v) for k, v in arrays.items() if k.startswith("solver_")}
+            solver = StressSolver.from_state(faces, self.defects, dv, state, leaf=LEAF)
+        self.warm = WarmStart(faces=faces, defect_vertices=dv, defects=self.defects, stress_solver=solver,
+                              metric_order=get("order", np.int64), colouring=None,
+                              stress_perm=get("stress_perm", np.int64), modes=get("modes", np.float64))
 
 
 def multiplicity(eigenvalues, rtol, atol):

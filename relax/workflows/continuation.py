@@ -308,6 +308,7 @@ class Continuation:
         arrays, meta = {}, {}
         _save_point(arrays, meta, "cur", cur)
         _save_point(arrays, meta, "prev", prev)
+        arrays.update({f"warm_{k}": v for k, v in self.corr.warm_state().items()})
         meta.update(ds=ds, direction=direction, done=list(done), step=self.step, rows=len(self.folder.rows),
                     critical=self.folder.critical)
         save_checkpoint(self.folder.out / "state.npz", {"arrays": arrays, "meta": meta}, "continuation")
@@ -485,12 +486,14 @@ def run_continuation(out, options, params, relax_options=None, *, shape="sphere"
             raise NoStartingMinimum(f"the first state at {options.param} = {options.start:g} is not a certified "
                                     f"minimum ({first.status}: {first.message})", first.status, first.message)
         cur, prev, ds, done = Point(options.start, first, 0), None, options.step, []
+        cont.corr.warm = first.warm
         cont._record(cur, names[0], "start")
         cont._save(cur, prev, ds, names[0], done)
     else:
         a, m = state["arrays"], state["meta"]
         cur, prev = _load_point(a, m, "cur"), _load_point(a, m, "prev")
         ds, done, cont.step = float(m["ds"]), list(m["done"]), int(m["step"])
+        cont.corr.set_warm_state({k[5:]: v for k, v in a.items() if k.startswith("warm_")})
         folder.truncate(int(m["rows"]), m["critical"])
         log.info("resuming %s at %s = %.6g (%d rows)", out, options.param, cur.value, len(folder.rows))
     plan = [(names[0], options.stop)] + ([(names[1], options.start)] if options.heat else [])
