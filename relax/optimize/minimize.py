@@ -312,7 +312,7 @@ def _result(run, status, message, seconds):
     modes = run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None
     warm = WarmStart(faces=run.faces, defect_vertices=run.dv, defects=run.defects, stress_solver=run.obj.stress_solver,
                      metric_order=run._order, colouring=run._colouring, stress_perm=perm,
-                     modes=None if modes is None else modes[0])
+                     modes=run.block if run.block is not None and len(run.block) == len(P) else None)
     h, cores = run.resolution(P)
     resolution = {"H_edge": float(h), "cores_resolved": bool(cores), "target": run.opt.target,
                   "resolved": bool(h <= run.opt.target and cores)}

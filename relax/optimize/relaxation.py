@@ -196,7 +196,8 @@ class Relaxation:
         self.history, self.saddles, self.upkeeps = [], [], []
         self.transitions, self.refinements = [], []
         self.modes = None             # (vectors (n, k), normals (n, 3)) of the last certificate
-        self.eig_start = None         # (n, k) a warm start's modes: the eigensolver's start block on their mesh
+        self.eig_start = None         # (n, b) a warm start's modes: the eigensolver's start block on their mesh
+        self.block = None             # (n, b) the last certificate's whole block (the next run's eig_start)
         self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
@@ -792,6 +793,7 @@ class Relaxation:
         self.stability = rec
         k = len(rec["eigenvalues"])
         self.modes = (vectors[:, :k].copy(), self.obj.normals.copy())
+        self.block = vectors.copy()
         return self._judge_certificate(rec, vectors[:, 0].copy(), free)
 
     def _judge_certificate(self, rec, mode, free):

@@ -91,7 +91,7 @@ def _rayleigh_ritz(S, AS, mass, b):
 
 
 def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, decide=0.0, first_check=5,
-                      start=None, start_check=1):
+                      start=None, start_check=1, block=False):
     """Lowest ``k`` eigenpairs of ``H v = λ M v`` on the constraint space.
 
     Block LOBPCG (Knyazev 2001) written out here so that every iteration's residuals are a
@@ -129,13 +129,16 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
         vectors, so a mode absent from ``start`` can still be found.  The tests then apply from
         iteration ``start_check``.
     start_check : int
+    block : bool
+        Return the whole block's vectors (``b ≥ k`` columns, the start of a next solve) instead
+        of the wanted ``k``.
 
     Returns
     -------
     lam : (k,) float64
         Ascending eigenvalues.
     vec : (N, k) float64
-        M-orthonormal eigenvectors.
+        M-orthonormal eigenvectors ((N, b) with ``block``).
     residual : (k,) float64
         Their residual norms ``‖H v − λ M v‖_{M⁻¹}`` (v M-normalised): each λ is within
         this distance of an eigenvalue (Krylov–Weinstein).
@@ -193,7 +196,7 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
         P, AP = _orthonormal(_combine(S[:, nx:], C[nx:]), _combine(AS[:, nx:], C[nx:]), mass)
         X, AX = _combine(S, C), _combine(AS, C)
         it += 1
-    return lam[:k], X[:, :k], res[:k], it
+    return lam[:k], (X if block else X[:, :k]), res[:k], it
 
 
 def real_harmonics(directions, lmax):
@@ -326,11 +329,12 @@ def certificate(vertices, hessop, metric, k=8, margin=1e-6, tol=1e-4, maxiter=60
         ``lambda_min, eigenvalues, residuals (error bounds), metric ("area"), certified,
         converged (relative residuals below 1e3 tol), mode {"l", "power", "degrees"}``.
     vectors : (N, k') float64
-        The computed modes, lowest first (M-normalised; ``k' >= k``).
+        The computed modes, lowest first (M-normalised; ``k' >= k``: the whole block, whose
+        columns past ``k`` are the eigensolver's guard vectors, a next solve's start).
     """
     lam, vec, res, its = lowest_eigenpairs(hessop, metric, k, tol=tol, maxiter=maxiter, seed=seed,
-                                           decide=margin if decide else None, start=start)
-    power = harmonic_degrees(vertices, vec, metric.M, lmax=lmax)
+                                           decide=margin if decide else None, start=start, block=True)
+    power = harmonic_degrees(vertices, vec[:, :len(lam)], metric.M, lmax=lmax)
     converged = bool(np.all(res / np.maximum(np.abs(lam), 1.0) < 1e3 * tol))
     lmin = float(lam[0])
     record = {
