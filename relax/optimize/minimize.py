@@ -305,7 +305,8 @@ def _result(run, status, message, seconds):
     P = run.physical()
     kept = {}
     perm = None if run.obj.stress_solver is None else run.obj.stress_solver.perm
-    final = record(P, run.faces, run.defects, run.dv, run.params, run.z_wall, keep=kept, perm=perm)
+    final = record(P, run.faces, run.defects, run.dv, run.params, run.z_wall, keep=kept, perm=perm,
+                   stress=run.obj.stress_at(P))
     upk = {"count": len(run.upkeeps), "energy_change": float(sum(r["energy_change"] for r in run.upkeeps)),
            "flips": sum(r["flips"] for r in run.upkeeps), "splits": sum(r["splits"] for r in run.upkeeps),
            "collapses": sum(r["collapses"] for r in run.upkeeps), "records": list(run.upkeeps)}

@@ -18,12 +18,14 @@ from ..mesh.descriptors import classify_shape, shape_descriptors
 __all__ = ["DropletObjective", "evaluate_terms", "record"]
 
 
-def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None, keep=None, perm=None):
+def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None, keep=None, perm=None,
+                   stress=None):
     """The five raw terms of a mesh (E_H signed), E_G from ``z_wall`` (default max z).
 
     ``keep``: a dict that receives the stress solution under ``"stress"`` (for output fields,
     so that they need no second solve).  ``perm``: an elimination order of the mesh for the
-    stress solve (:func:`relax.stress.poisson.solve_stress`).
+    stress solve (:func:`relax.stress.poisson.solve_stress`).  ``stress``: the StressResult of
+    these positions at the optimal flux, already computed (no solve then).
 
     Returns
     -------
@@ -35,7 +37,8 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
     if defects is not None:
         from ..stress.poisson import solve_stress
 
-        res = solve_stress(vertices, faces, defects, defect_vertices, phi=phi, perm=perm)
+        res = stress if (stress is not None and phi is None) else \
+            solve_stress(vertices, faces, defects, defect_vertices, phi=phi, perm=perm)
         out["E_S"], out["Phi"] = float(res.energy), float(res.phi)
         if keep is not None:
             keep["stress"] = res
@@ -147,15 +150,21 @@ class DropletObjective:
         E = vals[0] * w["E_W"] + vals[1] * w["E_H"] + vals[2] * w["E_C"] + vals[3] * w["E_G"]
         scale = abs(vals[0] * w["E_W"]) + abs(vals[1] * w["E_H"]) + abs(vals[2] * w["E_C"]) + abs(vals[3] * w["E_G"])
         if self.use_stress:
-            from ..energy.stretching import stretching_energy_and_gradient
-
-            es, gs = stretching_energy_and_gradient(P, self.faces, self.defects, self.defect_vertices, phi=self.phi,
-                                                    solver=self.stress_solver)
+            es, gs, res = self.stress_solver.energy_and_gradient(P, phi=self.phi)
+            self._last_stress = (np.array(P), res)
             E += w["E_S"] * es
             scale += abs(w["E_S"] * es)
             g = g + w["E_S"] * gs
         self.last_scale = float(scale)
         return float(E), g, gV, vals
+
+    def stress_at(self, P):
+        """The StressResult of the last evaluation if it was at exactly ``P`` and at the optimal flux
+        (what a record of ``P`` would solve for), else None."""
+        last = getattr(self, "_last_stress", None)
+        if last is None or self.phi is not None or last[0].shape != np.shape(P) or not np.array_equal(last[0], P):
+            return None
+        return last[1]
 
     def stretching_gradient(self, P):
         """dE_S/dP (unweighted) at physical positions P, (n, 3) float64, through the objective's solver."""
@@ -179,6 +188,16 @@ class DropletObjective:
         return np.stack(cols, axis=1)
 
     def __call__(self, u):
+        return self.evaluate(u)
+
+    def unchecked(self, u):
+        """``self(u)`` without the ``admissible`` test: for the difference quotients of Hessian
+        products, whose steps (1e-6 of an edge) never leave the admissible set in any way that
+        matters and must not turn into an infinite energy when the point lies on its edge."""
+        return self.evaluate(u, check=False)
+
+    def evaluate(self, u, check=True):
+        """``(F, dF/du)`` at ``u``; a shape failing ``admissible`` (``check``) is ``(inf, 0)``."""
         self.nfev += 1
         X = self.positions(u)
         V = geo.enclosed_volume(X, self.faces)
@@ -187,7 +206,7 @@ class DropletObjective:
         s = np.cbrt(self.V0 / V)
         wpt = self.anchor(X)
         P = wpt + s * (X - wpt)
-        if self.admissible is not None and not self.admissible(P):
+        if check and self.admissible is not None and not self.admissible(P):
             return np.inf, np.zeros_like(u)
         E, g, gV, _ = self.energy_and_gradient_physical(P)
         if not np.isfinite(E) or not np.all(np.isfinite(g)):
@@ -241,10 +260,11 @@ class DropletObjective:
         return float(np.abs(G).max() / area)
 
 
-def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None, perm=None):
-    """Terms, total energy, descriptors and family of a physical state (``keep``, ``perm``: see evaluate_terms)."""
+def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None, perm=None, stress=None):
+    """Terms, total energy, descriptors and family of a physical state (``keep``, ``perm``, ``stress``: see
+    evaluate_terms)."""
     zw = z_wall if (z_wall is not None and params.pi > 0) else None
-    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep, perm=perm)
+    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep, perm=perm, stress=stress)
     t = {k: terms[k] for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
     if not np.isfinite(t["E_S"]):
         t["E_S"] = 0.0

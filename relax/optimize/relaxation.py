@@ -226,12 +226,15 @@ class Relaxation:
             perm = getattr(warm, "stress_perm", None)
             if warm.modes is not None and len(warm.modes) == len(X):
                 self.eig_start = np.array(warm.modes, dtype=np.float64)
-        self.initial = record(X, f, self.defects, self.dv, self.params, self.z_wall, perm=perm)
-        self.family = self.initial["family"]
         self._set_mesh_scales(X, f)
         self._build(X, stress_solver=solver, stress_perm=perm)
         self.lstate = new_state(self.obj, self.obj.project(self.obj.initial_u()))
         self.work.nfev += 1
+        # the start's record: its stress is the first evaluation's (no second solve)
+        P0 = self.obj.physical(self.lstate.x)
+        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm,
+                              stress=self.obj.stress_at(P0))
+        self.family = self.initial["family"]
 
     def _build(self, base, stress_solver=None, stress_state=None, stress_perm=None):
         """Objective and metric on a new base.
@@ -660,7 +663,7 @@ class Relaxation:
         def hessp(v):
             self.work.hv_newton += 1
             self.work.nfev += 2 if central else 1
-            return hessian_vector_fd(obj, u, np.where(free, v, 0.0), self.edge0, warm=warm,
+            return hessian_vector_fd(obj.unchecked, u, np.where(free, v, 0.0), self.edge0, warm=warm,
                                      g0=None if central else g)
 
         return hessp
