@@ -163,7 +163,8 @@ class BranchFolder:
     def add(self, row, point):
         """Append a row, its shape and the PVD entry."""
         name = f"steps/row_{row['row']:04d}.vtu"
-        write_vtu(self.out / name, point.x, point.faces, _fields(point), overwrite=True)
+        # a time series, like a run's snapshots: raw binary, 3-10x faster to write than compressed
+        write_vtu(self.out / name, point.x, point.faces, _fields(point), overwrite=True, compress=False)
         self.pvd.append((row["row"], name))
         write_pvd(self.out / "branch.pvd", self.pvd)
         with open(self.out / "branch.csv", "a") as fh:
