@@ -108,18 +108,20 @@ class _Stop(Exception):
     pass
 
 
+def stop_after(k):
+    """A progress callback that interrupts a branch when row ``k`` is written."""
+    def progress(row):
+        if row["row"] >= k:
+            raise _Stop()
+    return progress
+
+
 def test_an_interrupted_branch_resumes_to_the_same_branch_csv(tmp_path):
     o = ContinuationOptions(start=0.6, stop=0.36, step=0.06, max_step=0.06, vertices=642, heat=True)
     p = Parameters(10.0, 0.6, 0.0, 0.0)
     full = run_continuation(tmp_path / "full", o, p, shape="sphere")
     assert not full["critical"]                # Γ_c(642) = 0.325 is below the range: a stable branch
     assert [r["direction"] for r in full["rows"]].count("heat") >= 1
-
-    def stop_after(k):
-        def progress(row):
-            if row["row"] >= k:
-                raise _Stop()
-        return progress
 
     with pytest.raises(_Stop):
         run_continuation(tmp_path / "part", o, p, shape="sphere", progress=stop_after(3))
@@ -135,12 +137,6 @@ def test_a_resumed_branch_with_stretching_repeats_the_warm_started_arithmetic(tm
     full = run_continuation(tmp_path / "full", o, p, shape="sphere")
     steps = [r for r in full["rows"] if r["kind"] == "step"]
     assert len(steps) == 2 and all(r["status"] == "minimum" for r in steps)
-
-    def stop_after(k):
-        def progress(row):
-            if row["row"] >= k:
-                raise _Stop()
-        return progress
 
     with pytest.raises(_Stop):
         run_continuation(tmp_path / "part", o, p, shape="sphere", progress=stop_after(2))

@@ -220,23 +220,8 @@ def test_metric_conditions_the_sphere_hessian_independently_of_resolution():
 
 
 # --------------------------------------------------------------------------- eigenpairs
-def test_lobpcg_matches_a_dense_generalized_eigendecomposition():
-    res = relaxed("sphere", 642, Parameters(0.5, 3.0), certify=False)
-    P, F = res.x, res.faces
-    obj = DropletObjective(P, F, None, None, Parameters(0.5, 3.0), V0, None)
-    m = BendingMetric(P, F, obj.normals, Parameters(0.5, 3.0))
-    edge = float(np.mean(np.linalg.norm(P[F[:, 0]] - P[F[:, 1]], axis=1)))
-    u0 = obj.initial_u()
-    H = np.column_stack([hessian_vector_fd(obj, u0, e, edge) for e in np.eye(len(P))])
-    H = 0.5 * (H + H.T)
-    lam, vec, resid, _ = lowest_eigenpairs(lambda V: H @ V, m, 12, tol=1e-8, decide=None, maxiter=200)
-    Z = sla.null_space(m.MY.T)
-    dense = sla.eigvalsh(Z.T @ H @ Z, Z.T @ (m.M[:, None] * Z))[:12]
-    np.testing.assert_allclose(lam, dense, rtol=1e-6)
-    np.testing.assert_allclose(vec.T @ (m.M[:, None] * vec), np.eye(12), atol=1e-8)
-
-
 def _dense_problem():
+    """The relaxed 642-v sphere at r 0.5, Γ 3: its dense FD Hessian, metric and constrained spectrum."""
     res = relaxed("sphere", 642, Parameters(0.5, 3.0), certify=False)
     P, F = res.x, res.faces
     obj = DropletObjective(P, F, None, None, Parameters(0.5, 3.0), V0, None)
@@ -248,6 +233,13 @@ def _dense_problem():
     Z = sla.null_space(m.MY.T)
     w, C = sla.eigh(Z.T @ H @ Z, Z.T @ (m.M[:, None] * Z))
     return H, m, w, Z @ C
+
+
+def test_lobpcg_matches_a_dense_generalized_eigendecomposition():
+    H, m, dense, _ = _dense_problem()
+    lam, vec, resid, _ = lowest_eigenpairs(lambda V: H @ V, m, 12, tol=1e-8, decide=None, maxiter=200)
+    np.testing.assert_allclose(lam, dense[:12], rtol=1e-6)
+    np.testing.assert_allclose(vec.T @ (m.M[:, None] * vec), np.eye(12), atol=1e-8)
 
 
 def test_a_warm_start_from_nearby_modes_certifies_in_one_iteration():
