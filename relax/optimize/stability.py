@@ -50,40 +50,64 @@ def _combine(V, C):
 
 
 def _orthonormal(V, AV, mass, drop=1e-10):
-    """``V`` (and its image ``AV``) made M-orthonormal; columns in the null space of the Gram matrix
-    are dropped.  ``(V, AV)``; ``AV`` may be None."""
+    """``V`` (and its image ``AV``) made M-orthonormal (Cholesky QR, twice when the first pass leaves
+    the Gram matrix off the identity); columns in the null space of the Gram matrix are dropped.
+    ``(V, AV)``; ``AV`` may be None."""
     n2 = np.einsum("ij,ij->j", V, mass[:, None] * V)
     live = n2 > 1e-300
     scale = np.where(live, 1.0 / np.sqrt(np.where(live, n2, 1.0)), 0.0)
     V = V[:, live] * scale[live]          # unit columns first: a small residual is not a null direction
     AV = None if AV is None else AV[:, live] * scale[live]
-    G = _gram(V, mass[:, None] * V)
-    G = 0.5 * (G + G.T)
-    try:
-        L = np.linalg.cholesky(G)
-        d = np.abs(np.diag(L))
-        if d.min() > np.sqrt(drop) * d.max():
-            T = sla.solve_triangular(L, np.eye(len(G)), lower=True).T
-            return _combine(V, T), None if AV is None else _combine(AV, T)
-    except np.linalg.LinAlgError:
-        pass
-    w, U = np.linalg.eigh(G)
-    keep = w > drop * max(float(w.max()), 1e-300)
-    T = U[:, keep] / np.sqrt(w[keep])
-    return _combine(V, T), None if AV is None else _combine(AV, T)
+    for _ in range(2):
+        G = _gram(V, mass[:, None] * V)
+        G = 0.5 * (G + G.T)
+        if V.shape[1] == 0 or np.max(np.abs(G - np.eye(len(G)))) < 1e-12:
+            break
+        T = None
+        try:
+            L = np.linalg.cholesky(G)
+            d = np.abs(np.diag(L))
+            if d.min() > np.sqrt(drop) * d.max():
+                T = sla.solve_triangular(L, np.eye(len(G)), lower=True).T
+        except np.linalg.LinAlgError:
+            pass
+        if T is None:
+            w, U = np.linalg.eigh(G)
+            keep = w > drop * max(float(w.max()), 1e-300)
+            T = U[:, keep] / np.sqrt(w[keep])
+        V, AV = _combine(V, T), None if AV is None else _combine(AV, T)
+    return V, AV
+
+
+def _orthogonal_to(V, AV, blocks, mass, drop=1e-8):
+    """``V`` (and ``AV``) with the span of the M-orthonormal ``blocks`` ``[(Q, AQ), ...]`` taken out
+    (classical Gram-Schmidt, twice), then M-orthonormalised; a column that lay (nearly) in that span
+    is dropped instead of being blown up to a unit vector of rounding."""
+    n0 = np.sqrt(np.einsum("ij,ij->j", V, mass[:, None] * V))
+    for _ in range(2):
+        for Q, AQ in blocks:
+            if Q is None or Q.shape[1] == 0:
+                continue
+            c = _gram(Q, mass[:, None] * V)
+            V = V - _combine(Q, c)
+            if AV is not None:
+                AV = AV - _combine(AQ, c)
+    n1 = np.sqrt(np.einsum("ij,ij->j", V, mass[:, None] * V))
+    live = n1 > drop * np.maximum(n0, 1e-300)
+    return _orthonormal(V[:, live], None if AV is None else AV[:, live], mass)
 
 
 def _rayleigh_ritz(S, AS, mass, b):
-    """The lowest ``b`` Ritz pairs of the basis ``S`` (image ``AS``): ``(λ, C)`` or None if its Gram
-    matrix is too ill-conditioned to trust."""
+    """The lowest ``b`` Ritz pairs of the M-orthonormal basis ``S`` (image ``AS``): ``(λ, C)``, or None
+    when ``S`` is not orthonormal to 1e-8 (then a block must be dropped: rounding there makes
+    spurious Ritz values)."""
     GA = _gram(S, AS)
     GA = 0.5 * (GA + GA.T)
     GB = _gram(S, mass[:, None] * S)
     GB = 0.5 * (GB + GB.T)
+    if not (np.all(np.isfinite(GA)) and np.max(np.abs(GB - np.eye(len(GB)))) < 1e-8):
+        return None
     try:
-        w = np.linalg.eigvalsh(GB)
-        if w[0] <= 1e-12 * w[-1]:
-            return None
         lam, C = sla.eigh(GA, GB)
     except (np.linalg.LinAlgError, ValueError):
         return None
@@ -178,14 +202,13 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
                 break
         if it >= maxiter:
             break
-        W = metric.solve(R)
-        W -= _combine(X, _gram(X, mass[:, None] * W))
-        W, _ = _orthonormal(W, None, mass)
+        # the basis [X, W, P] kept M-orthonormal: W off X and P, P off X (after the Ritz step)
+        W, _ = _orthogonal_to(metric.solve(R), None, [(X, AX), (P, AP)], mass)
         AW = A(W)
         rr = None
-        if P is not None:
-            rr = _rayleigh_ritz(np.hstack([X, W, P]), np.hstack([AX, AW, AP]), mass, b)
+        if P is not None and P.shape[1]:
             S, AS = np.hstack([X, W, P]), np.hstack([AX, AW, AP])
+            rr = _rayleigh_ritz(S, AS, mass, b)
         if rr is None:
             S, AS = np.hstack([X, W]), np.hstack([AX, AW])
             rr = _rayleigh_ritz(S, AS, mass, b)
@@ -193,9 +216,19 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
                 break
         lam, C = rr
         nx = X.shape[1]
-        P, AP = _orthonormal(_combine(S[:, nx:], C[nx:]), _combine(AS[:, nx:], C[nx:]), mass)
         X, AX = _combine(S, C), _combine(AS, C)
+        P, AP = _orthogonal_to(_combine(S[:, nx:], C[nx:]), _combine(AS[:, nx:], C[nx:]), [(X, AX)], mass)
         it += 1
+    # the lowest pair once more from a fresh product: its Rayleigh quotient and residual are what the
+    # certificate decides on, so they must not carry the rounding of the recurrences' images
+    x = X[:, :1]
+    ax = A(x)
+    q = float(_gram(x, mass[:, None] * x)[0, 0])
+    lam = np.array(lam, dtype=np.float64)
+    res = np.array(res, dtype=np.float64)
+    lam[0] = float(_gram(x, ax)[0, 0]) / q
+    r = ax[:, 0] - lam[0] * mass * x[:, 0]
+    res[0] = float(np.sqrt(np.sum(r * Mi * r) / q))
     return lam[:k], (X if block else X[:, :k]), res[:k], it
 
 
