@@ -207,3 +207,26 @@ def test_right_angle_deviation_finds_the_mixed_area_kink():
 def test_stall_upkeeps_option_is_validated():
     with pytest.raises(ValueError, match="stall_upkeeps"):
         RelaxOptions(stall_upkeeps=-1)
+
+
+def test_a_stall_at_the_measured_rounding_floor_is_certified():
+    """A gtol below the force density's rounding floor (which grows like N²: it is what stalled the
+    655,362-vertex sphere at gtol 1e-6) ends certified at the floor measured by a rigid translation,
+    not stalled: at 642 vertices that floor is about 8e-12, so gtol 1e-13 cannot be met."""
+    from relax.optimize.relaxation import FLOOR_FACTOR, Relaxation
+
+    t = make_template("icosahedron", n_vertices=642)
+    opts = RelaxOptions(gtol=1e-13)
+    res = relax_droplet(*t.arrays(), Parameters(0.5, 3.0, 0.0, 0.0), opts)
+    assert res.status == "minimum", res.message
+    assert "rounding floor" in res.message and res.gnorm > opts.gtol_floor * opts.gtol
+    assert abs(res.stability["lambda_min"] - 19.0) < 0.06 * 19.0      # SPEC §6: λ_2 = 19 (h² low)
+    # the floor itself: the change of the forces under a translation, growing like N² (16x per 4x N)
+    floors = []
+    for n in (642, 2562):
+        v, f, d, dv = make_template("sphere", n_vertices=n).arrays()
+        run = Relaxation(d, Parameters(0.5, 3.0, 0.0, 0.0), opts)
+        run.start(v, f, dv)
+        floors.append(run.force_floor())
+    assert 4.0 < floors[1] / floors[0] < 64.0, floors
+    assert res.gnorm <= FLOOR_FACTOR * 1.5 * floors[0]

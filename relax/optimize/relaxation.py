@@ -67,6 +67,12 @@ REFINE_FULL = 0.9
 REFINE_STALL = 5
 #: L-BFGS restarts allowed after Newton stalls, in a run
 STALL_RESTARTS = 3
+#: a stalled Newton phase is stationary when its force density is within this factor of the measured
+#: rounding floor (:meth:`Relaxation.force_floor`): the floor grows like N² (1.8e-9 at 10,242 vertices,
+#: 5.4e-7 at 163,842, 9.0e-6 at 655,362 for the sphere at r 0.5, Γ 3), above any fixed gtol at large N
+FLOOR_FACTOR = 3.0
+#: the rigid translation (R) of that measurement, in x and y (a wall's plane and buoyancy stay put)
+FLOOR_SHIFT = (0.25, -0.15, 0.0)
 #: tangential smoothing passes after a refinement (:meth:`Relaxation._settle`)
 SETTLE_PASSES = 1
 #: a refinement whose new mesh has a larger H_edge than this multiple of the old one's is refused
@@ -128,6 +134,7 @@ class Control:
     last_check: int = 0           # iteration of the last shape and mesh check
     newton_failures: int = 0      # consecutive rejected Newton steps
     floor: float | None = None    # a force density accepted as stationary: Newton's rounding floor
+    measured_floor: float | None = None   # the rounding floor measured there (Relaxation.force_floor)
     restarts: int = 0             # L-BFGS restarts after a Newton stall
 
 
@@ -309,6 +316,29 @@ class Relaxation:
         return (float(np.max(np.abs(self.lstate.x))) > 1e-3 * self.edge0
                 and self.normal_tilt() > self.opt.certify_tilt)
 
+    def force_floor(self):
+        """The force density's rounding floor at the current state, measured (κ/R³).
+
+        Every term of the energy is invariant under a rigid translation in x and y, so the change of
+        the forces between the shape and its translated copy (:data:`FLOOR_SHIFT`) is rounding (and
+        the stress solver's tolerance) alone: the largest such change per mean vertex area, over the
+        free vertices' normal components.  Two gradient evaluations; the stress solver's guesses are
+        put back, so the run goes on exactly as without the measurement.
+        """
+        obj = self.obj
+        P = self.physical()
+        s = obj.stress_solver
+        kept = None if s is None else (s.warm_start(), s._stale, dict(s.last))
+        _, g2, _, _ = obj.energy_and_gradient_physical(P + np.asarray(FLOOR_SHIFT))
+        _, g1, _, _ = obj.energy_and_gradient_physical(P)
+        if s is not None:
+            s.set_warm_start(kept[0])
+            s._stale, s.last = kept[1], kept[2]
+        self.work.nfev += 2
+        d = np.einsum("ij,ij->i", g1 - g2, obj.normals)
+        free = self.free_mask()
+        return float(np.max(np.abs(self.metric_for(free).projT(np.where(free, d, 0.0)))) / self.area0)
+
     def noise(self):
         return energy_noise(self.obj.last_scale)
 
@@ -318,7 +348,7 @@ class Relaxation:
 
     def _fresh_point(self):
         """An empty L-BFGS memory at u = 0 of the current objective (a new base: no rounding floor yet)."""
-        self.ctl.floor = None
+        self.ctl.floor = self.ctl.measured_floor = None
         self.lstate = new_state(self.obj, self.obj.project(self.obj.initial_u()))
         self.work.nfev += 1
 
@@ -696,9 +726,12 @@ class Relaxation:
             ev = self.kink_upkeep()
             if ev is not None:
                 return ev
-            if fd <= o.gtol_floor * o.gtol:
-                # the force density is at its rounding floor, within gtol_floor x gtol: certify here
+            floor = self.force_floor() if fd > o.gtol_floor * o.gtol else 0.0
+            if fd <= max(o.gtol_floor * o.gtol, FLOOR_FACTOR * floor):
+                # the force density is at its rounding floor (within gtol_floor x gtol, or within
+                # FLOOR_FACTOR of the floor measured at this state): certify here
                 self.ctl.floor = fd
+                self.ctl.measured_floor = floor or None
                 return None
             if ctl.restarts < STALL_RESTARTS:
                 # Newton's model fails (a kink of the energy, e.g. an angle at 90 degrees): back to L-BFGS,
@@ -803,8 +836,13 @@ class Relaxation:
         o = self.opt
         lmin = rec["lambda_min"]
         if rec["certified"]:
-            tol = (f"<= gtol {o.gtol:.3g}" if self.ctl.floor is None else
-                   f"at Newton's rounding floor (<= {o.gtol_floor:g} x gtol {o.gtol:.3g})")
+            if self.ctl.floor is None:
+                tol = f"<= gtol {o.gtol:.3g}"
+            elif self.ctl.measured_floor:
+                tol = (f"at the force density's rounding floor (<= {FLOOR_FACTOR:g} x {self.ctl.measured_floor:.2g}, the "
+                       f"change of the forces under a rigid translation; gtol {o.gtol:.3g})")
+            else:
+                tol = f"at Newton's rounding floor (<= {o.gtol_floor:g} x gtol {o.gtol:.3g})"
             return Event("certified_minimum", f"force density {self.gnorm():.3g} {tol} and lowest "
                                               f"Hessian eigenvalue {lmin:.6g} > 0 (area metric): a local minimum")
         err = rec["residuals"][0]
