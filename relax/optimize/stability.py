@@ -38,15 +38,23 @@ __all__ = ["lowest_eigenpairs", "real_harmonics", "harmonic_degrees", "certifica
 
 
 def _gram(U, V):
-    """``Uᵀ V`` for tall blocks, summed in a fixed order (numpy's einsum loops, not BLAS, whose
-    threaded sums differ in the last bits with the thread count: a sweep's single-threaded
-    workers must reproduce a serial run's digits)."""
-    return np.einsum("ij,ik->jk", U, V)
+    """``Uᵀ V`` for tall blocks (BLAS, on the one thread :func:`one_blas_thread` leaves it)."""
+    return U.T @ V
 
 
 def _combine(V, C):
-    """``V C`` for a tall block and a small matrix, in a fixed order (see :func:`_gram`)."""
-    return np.einsum("ij,jk->ik", V, C)
+    """``V C`` for a tall block and a small matrix (see :func:`_gram`)."""
+    return V @ C
+
+
+def one_blas_thread():
+    """A context in which BLAS runs on one thread: OpenBLAS's threaded sums of a tall block's Gram
+    matrix differ in the last bits with the thread count, and a sweep's single-threaded workers must
+    reproduce a serial run's digits.  The eigensolver's dense work is small beside its Hessian
+    products, so one thread costs it little (and is 3-6x faster than a fixed-order einsum)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _orthonormal(V, AV, mass, drop=1e-10):
@@ -168,6 +176,13 @@ def lowest_eigenpairs(hessop, metric, k, extra=4, tol=1e-4, maxiter=60, seed=0, 
         this distance of an eigenvalue (Krylov–Weinstein).
     iterations : int
     """
+    with one_blas_thread():
+        return _eigenpairs(hessop, metric, k, extra, tol, maxiter, seed, decide, first_check, start, start_check,
+                           block)
+
+
+def _eigenpairs(hessop, metric, k, extra, tol, maxiter, seed, decide, first_check, start, start_check, block):
+    """The body of :func:`lowest_eigenpairs` (same arguments)."""
     N = len(metric.M)
     nfree = int(metric.free.sum()) - metric.Y.shape[1]
     k = int(min(k, max(nfree - 1, 1)))
@@ -367,7 +382,8 @@ def certificate(vertices, hessop, metric, k=8, margin=1e-6, tol=1e-4, maxiter=60
     """
     lam, vec, res, its = lowest_eigenpairs(hessop, metric, k, tol=tol, maxiter=maxiter, seed=seed,
                                            decide=margin if decide else None, start=start, block=True)
-    power = harmonic_degrees(vertices, vec[:, :len(lam)], metric.M, lmax=lmax)
+    with one_blas_thread():   # its fit's sums too, so that the record does not depend on the thread count
+        power = harmonic_degrees(vertices, vec[:, :len(lam)], metric.M, lmax=lmax)
     converged = bool(np.all(res / np.maximum(np.abs(lam), 1.0) < 1e3 * tol))
     lmin = float(lam[0])
     record = {
