@@ -71,6 +71,10 @@ STALL_RESTARTS = 3
 #: rounding floor (:meth:`Relaxation.force_floor`): the floor grows like N² (1.8e-9 at 10,242 vertices,
 #: 5.4e-7 at 163,842, 9.0e-6 at 655,362 for the sphere at r 0.5, Γ 3), above any fixed gtol at large N
 FLOOR_FACTOR = 3.0
+#: ... but never above this multiple of gtol: a floor that high is not rounding of a sound mesh but of
+#: sliver triangles (a platelet's rim at 0.01 degrees measured 1e-4 at 10,089 vertices), and a point
+#: there is ``stalled``, not certified
+FLOOR_CAP = 100.0
 #: the rigid translation (R) of that measurement, in x and y (a wall's plane and buoyancy stay put)
 FLOOR_SHIFT = (0.25, -0.15, 0.0)
 #: tangential smoothing passes after a refinement (:meth:`Relaxation._settle`)
@@ -726,8 +730,8 @@ class Relaxation:
             ev = self.kink_upkeep()
             if ev is not None:
                 return ev
-            floor = self.force_floor() if fd > o.gtol_floor * o.gtol else 0.0
-            if fd <= max(o.gtol_floor * o.gtol, FLOOR_FACTOR * floor):
+            floor = self.force_floor() if o.gtol_floor * o.gtol < fd <= FLOOR_CAP * o.gtol else 0.0
+            if fd <= max(o.gtol_floor * o.gtol, min(FLOOR_FACTOR * floor, FLOOR_CAP * o.gtol)):
                 # the force density is at its rounding floor (within gtol_floor x gtol, or within
                 # FLOOR_FACTOR of the floor measured at this state): certify here
                 self.ctl.floor = fd
