@@ -23,7 +23,8 @@ continuation's previous step), so a certificate is a deterministic function of t
 and its start.  The residual of every iteration is a by-product, so the stopping tests
 cost no Hessian products (:func:`scipy.sparse.linalg.lobpcg`, restarted between tests,
 spends a block more at each start and finish: a cold 10,242-vertex certificate at r 10,
-Γ 0.6, Υ 4 took 96 products there and takes 84 here; from the previous step's modes, 24).
+Γ 0.6, Υ 4 took 96 products there and takes 85 here, one of them the fresh product that
+checks the lowest pair; from the previous step's block, 25).
 
 Each eigenvector's dominant spherical-harmonic degree about the centroid
 (real harmonics up to ``lmax``, fitted in the area metric) names the mode:
