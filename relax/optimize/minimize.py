@@ -112,9 +112,6 @@ class WarmStart:
         refactorised).
     colouring : tuple or None
         The Hessian assembly's colouring of the mesh.
-    stress_perm : (n,) int64 or None
-        The stress solver's elimination order (a run without the solver itself factorises anew
-        in this order, skipping the nested dissection).
     modes : (n, k) float64 or None
         The last certificate's eigenvectors (normal displacements): the next run's eigensolver
         starts its block from them, so a nearby state is certified in a few iterations.
@@ -126,7 +123,6 @@ class WarmStart:
     stress_solver: object
     metric_order: np.ndarray
     colouring: tuple | None
-    stress_perm: np.ndarray | None = None
     modes: np.ndarray | None = None
 
     def fits(self, faces, defect_vertices, defects):
@@ -312,7 +308,7 @@ def _result(run, status, message, seconds):
            "collapses": sum(r["collapses"] for r in run.upkeeps), "records": list(run.upkeeps)}
     modes = run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None
     warm = WarmStart(faces=run.faces, defect_vertices=run.dv, defects=run.defects, stress_solver=run.obj.stress_solver,
-                     metric_order=run._order, colouring=run._colouring, stress_perm=perm,
+                     metric_order=run._order, colouring=run._colouring,
                      modes=run.block if run.block is not None and len(run.block) == len(P) else None)
     h, cores = run.resolution(P)
     resolution = {"H_edge": float(h), "cores_resolved": bool(cores), "target": run.opt.target,

@@ -73,7 +73,7 @@ class DropletObjective:
     """
 
     def __init__(self, base, faces, defects, defect_vertices, params: Parameters, volume, z_wall, phi=None,
-                 motion="normal", stress_state=None, stress_solver=None, stress_perm=None):
+                 motion="normal", stress_state=None, stress_solver=None):
         if motion not in ("normal", "full"):
             raise ValueError(f"motion must be 'normal' or 'full', got {motion!r}")
         self.motion = motion
@@ -108,8 +108,7 @@ class DropletObjective:
                 self.stress_solver = StressSolver.from_state(self.faces, defects, self.defect_vertices,
                                                              stress_state, leaf=LEAF)
             else:
-                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF,
-                                                  perm=stress_perm)
+                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF)
 
     def stress_state(self):
         """Plain-array state of the stress solver (None without stretching)."""

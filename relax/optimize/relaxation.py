@@ -234,11 +234,11 @@ class Relaxation:
         if warm is not None and warm.fits(f, self.dv, self.defects):
             self._mesh_key, self._order, self._colouring = f.tobytes(), warm.metric_order, warm.colouring
             solver = warm.stress_solver
-            perm = getattr(warm, "stress_perm", None)
+            perm = None if solver is None else solver.perm   # the initial record's solve reuses its order
             if warm.modes is not None and len(warm.modes) == len(X):
                 self.eig_start = np.array(warm.modes, dtype=np.float64)
         self._set_mesh_scales(X, f)
-        self._build(X, stress_solver=solver, stress_perm=perm)
+        self._build(X, stress_solver=solver)
         self.lstate = new_state(self.obj, self.obj.project(self.obj.initial_u()))
         self.work.nfev += 1
         # the start's record: its stress is the first evaluation's (no second solve)
@@ -247,7 +247,7 @@ class Relaxation:
                               stress=self.obj.stress_at(P0))
         self.family = self.initial["family"]
 
-    def _build(self, base, stress_solver=None, stress_state=None, stress_perm=None):
+    def _build(self, base, stress_solver=None, stress_state=None):
         """Objective and metric on a new base.
 
         On the same mesh (a re-base: ``stress_solver`` given) the stress solver, the metric's
@@ -260,8 +260,7 @@ class Relaxation:
             self._colouring = None
             self.eig_start = None
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
-                                    phi=self.phi, stress_state=stress_state, stress_solver=stress_solver,
-                                    stress_perm=stress_perm)
+                                    phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
         if self.opt.refine:
             cap = max(STEP_CAP * self.opt.target, 1.01 * self.resolution(self.obj.base, cores=False)[0])
             self.obj.admissible = lambda P: self.resolution(P, cores=False)[0] <= cap

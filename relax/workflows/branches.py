@@ -157,8 +157,7 @@ class Corrector:
         if w is None:
             return {}
         out = {"faces": np.array(w.faces)}
-        for key, a in (("dv", w.defect_vertices), ("order", w.metric_order), ("modes", w.modes),
-                       ("stress_perm", w.stress_perm)):
+        for key, a in (("dv", w.defect_vertices), ("order", w.metric_order), ("modes", w.modes)):
             if a is not None:
                 out[key] = np.array(a)
         if w.stress_solver is not None:
@@ -184,7 +183,7 @@ class Corrector:
             solver = StressSolver.from_state(faces, self.defects, dv, state, leaf=LEAF)
         self.warm = WarmStart(faces=faces, defect_vertices=dv, defects=self.defects, stress_solver=solver,
                               metric_order=get("order", np.int64), colouring=None,
-                              stress_perm=get("stress_perm", np.int64), modes=get("modes", np.float64))
+                              modes=get("modes", np.float64))
 
 
 def multiplicity(eigenvalues, rtol, atol):
