@@ -55,6 +55,25 @@ def test_refinement_during_a_run_keeps_volume_defects_and_a_valid_mesh():
         assert res.resolution["H_edge"] <= 0.5 and res.final["descriptors"]["area_ratio"] > 1.5
 
 
+def test_a_runaway_may_use_its_own_vertex_budget():
+    """The sphere at r 5, Γ 0.33, Υ 0 (642 v) runs away at about 3,500 vertices: with a budget of 3,300 it
+    ends under_resolved while running away; with runaway_vertices 6,000 the same run goes on to a resolved
+    runaway (the coarse level of a resolution study resolves its runaways with the whole budget)."""
+    v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
+    p = Parameters(5.0, 0.33, 0.0, 0.0)
+    short = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3300))
+    assert short.status == "under_resolved" and short.message.startswith("runaway") and len(short.x) <= 3300
+    room = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3300, runaway_vertices=6000))
+    assert room.status == "unbounded", room.message
+    assert 3300 < len(room.x) <= 6000 and room.resolution["H_edge"] <= 0.5
+    assert room.refinements[-1]["reason"] == "runaway"
+    # the runs are the same run until the first refinement of the runaway, which the smaller budget caps
+    first = next(r["iteration"] for r in room.refinements if r["reason"] == "runaway")
+    assert first > 50
+    same = [h["energy"] for h in short.history if h["iteration"] <= first]
+    assert same == [h["energy"] for h in room.history if h["iteration"] <= first]
+
+
 def test_a_change_of_class_is_an_event_not_an_end():
     """The icosahedron relaxing into the sphere (r 0.5, Γ 3) changes class on the way: the run goes on to the
     sphere's certified minimum with the change listed; check_family stops it there instead."""

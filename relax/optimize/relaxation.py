@@ -397,7 +397,7 @@ class Relaxation:
             ok = bool(np.all(L <= np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])))
         return h, ok
 
-    def _refined_mesh(self, P, faces, dv, passes=20):
+    def _refined_mesh(self, P, faces, dv, passes=20, budget=None):
         """Refine (and coarsen where flat) a mesh to the target: ``(RefineResult, defect vertices)``.
 
         ``passes``: split passes at most.  During a run one pass is made per check: the relaxation
@@ -405,15 +405,17 @@ class Relaxation:
         over several passes feeds its roughness back into the curvature of the new vertices).
 
         The sinks are re-snapped after the refinement; a sink that moves to another vertex is refined
-        around again (up to three rounds), so that its core is resolved where it now is.
+        around again (up to three rounds), so that its core is resolved where it now is.  ``budget``:
+        the vertex budget (default ``max_vertices``).
         """
         from ..mesh.defects import resnap_sinks
         from ..mesh.refine import refine_adaptive
 
         o = self.opt
+        budget = o.max_vertices if budget is None else budget
         prot = dv if dv is not None else np.zeros(0, np.int64)
         wall = self.z_wall if self.params.pi > 0 else None
-        rr = refine_adaptive(P, faces, prot, target=REFINE_TO * o.target, max_vertices=max(o.max_vertices, len(P)),
+        rr = refine_adaptive(P, faces, prot, target=REFINE_TO * o.target, max_vertices=max(budget, len(P)),
                              coarsen_below=0.25 * o.target if o.coarsen else None,
                              coarsen_max_edge=self.edge_start if o.coarsen else None,
                              wall_z=wall, max_length=self._size_field(), stall_passes=REFINE_STALL,
@@ -432,7 +434,7 @@ class Relaxation:
             if self._size_field() is None:
                 break       # no core to resolve around the sinks' new vertices
             again = refine_adaptive(rr.vertices, rr.faces, new_dv, target=REFINE_TO * o.target,
-                                    max_vertices=max(o.max_vertices, rr.n_vertices), wall_z=wall,
+                                    max_vertices=max(budget, rr.n_vertices), wall_z=wall,
                                     max_length=self._size_field(), stall_passes=REFINE_STALL, max_passes=passes)
             if again.n_split == 0:
                 break
@@ -475,28 +477,36 @@ class Relaxation:
                                                  f"vertices: {rr.message}")
         return np.array(rr.vertices), np.ascontiguousarray(rr.faces, dtype=np.int64)
 
+    def budget(self, why=None):
+        """The vertex budget of a refinement for ``why`` (``runaway_vertices`` for a runaway, when set)."""
+        o = self.opt
+        if why == "runaway" and o.runaway_vertices > 0:
+            return max(o.max_vertices, o.runaway_vertices)
+        return o.max_vertices
+
     def resolve(self, P, why, cores=True):
         """Refine the current shape where it is not resolved: a ``refined`` event (a new segment), or
         ``budget_spent`` when the budget cannot resolve it, ``mesh_failed`` when refinement cannot
         (a crease or a fold).  ``cores=False``: only ``H_edge`` is tested (the cheap check of every
-        iteration)."""
+        iteration).  A runaway (``why == "runaway"``) may use ``runaway_vertices``."""
         o = self.opt
+        budget = self.budget(why)
         h, cores = self.resolution(P, cores=cores)
         if h <= o.target and cores:
             return None
-        if len(P) >= o.max_vertices:
+        if len(P) >= budget:
             return Event("budget_spent", f"{why}: {_unresolved(h, o.target, cores)} at {len(P)} vertices, the budget "
-                                         f"of {o.max_vertices}")
+                                         f"of {budget}")
         e_before = float(self.lstate.f)
-        rr, dv = self._refined_mesh(P, self.faces, self.dv, passes=1)
+        rr, dv = self._refined_mesh(P, self.faces, self.dv, passes=1, budget=budget)
         if rr.n_split == 0 and rr.n_collapsed == 0:
             return Event("budget_spent", f"{why}: {_unresolved(h, o.target, cores)} and the mesh cannot be refined "
                                          f"further ({rr.message})")
         faces = np.ascontiguousarray(rr.faces, dtype=np.int64)
         h2, cores2 = self.resolution(rr.vertices, faces, dv)
-        if rr.n_vertices >= REFINE_FULL * o.max_vertices and (h2 > o.target or not cores2):
+        if rr.n_vertices >= REFINE_FULL * budget and (h2 > o.target or not cores2):
             return Event("budget_spent", f"{why}: H_edge {h2:.3g} > {o.target:g} at {rr.n_vertices} vertices: the "
-                                         f"budget of {o.max_vertices} is spent")
+                                         f"budget of {budget} is spent")
         if h2 > ROUGHER * max(h, o.target):
             return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g}, and refinement makes the surface "
                                          f"rougher (H_edge {h2:.3g} at {rr.n_vertices} vertices): the shape has features "

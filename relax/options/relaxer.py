@@ -109,6 +109,11 @@ class RelaxOptions:
         the edge in units of the local curvature radius).
     max_vertices : int
         Vertex budget of refinement; a run that needs more ends ``under_resolved``.
+    runaway_vertices : int
+        Vertex budget once the shape runs away (its area past the runaway test): an ``unbounded`` end
+        needs no finer level, so a study whose minima must leave room for one (the coarse level of
+        :func:`relax.workflows.resolved.resolved_minimum`) can still resolve its runaways up to the
+        whole budget.  0: ``max_vertices``.
     core_edge : float
         Edges within two core radii of a defect with a Gaussian core are at most ``core_edge`` core
         radii long (the core of 0.04 R holds the stretching energy and the cone; 0: not resolved).
@@ -156,6 +161,7 @@ class RelaxOptions:
     refine: bool = option(True, "bool")
     target: float = option(0.5, "float", low=0.0, low_open=True)
     max_vertices: int = option(200_000, "int", low=12)
+    runaway_vertices: int = option(0, "int", low=0)
     core_edge: float = option(1.0, "float", low=0.0)
     coarsen: bool = option(False, "bool")
     resnap_sinks: bool = option(True, "bool")

@@ -103,7 +103,8 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
     options : ResolveOptions
     relax_options : RelaxOptions
         Its ``max_vertices`` is replaced by the level's budget (a quarter of ``options.max_vertices``
-        at the coarse level, all of it at the fine one).
+        at the coarse level, all of it at the fine one; a coarse level that runs away may refine up to
+        all of it, ``runaway_vertices``).
 
     Returns
     -------
@@ -135,8 +136,10 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
     defects = tpl.defects
     wall = params.pi > 0
     budget_c = o.max_vertices // 4 if o.fine else o.max_vertices
+    # a runaway needs no fine level: the coarse level may resolve it with the whole budget
     rc = relax_droplet(tpl.mesh.vertices, tpl.mesh.faces, defects, tpl.defect_vertices, params,
-                       replace(ro, max_vertices=max(budget_c, o.vertices)))
+                       replace(ro, max_vertices=max(budget_c, o.vertices),
+                               runaway_vertices=o.max_vertices if o.fine else 0))
     row = _level_row(rc, rc.initial)
     if rc.status == "minimum" and o.fine and 4 * len(rc.x) - 6 > o.max_vertices:
         row["status"] = "under_resolved"
