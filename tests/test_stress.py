@@ -422,3 +422,27 @@ def test_bnt_geodesic_sphere_with_exact_defect_positions():
     for key in final:
         seq = [e[key] for e, _ in errs]
         assert seq[0] > seq[1] > seq[2], (key, seq)
+
+
+def test_a_block_of_calls_inside_unchanged_leaves_the_solver_as_it_was():
+    """Calls inside ``StressSolver.unchanged()`` (one far enough to refactorise) leave the next call's result
+    bit for bit that of a solver which never made them, and the same state."""
+    rng = np.random.default_rng(3)
+    v, f = unit_sphere(3)
+    d = ico_defects(0.04)
+    dv = snap_to_vertices(d.positions, v)
+    near = v + 1e-4 * rng.standard_normal(v.shape)
+    far = v * (1.0 + 0.2 * rng.standard_normal((len(v), 1)))
+    a, b = StressSolver(v, f, d, dv), StressSolver(v, f, d, dv)
+    a.solve(v)
+    b.solve(v)
+    factorizations = a.stats["factorizations"]
+    with a.unchanged():
+        a.solve(far)
+        a.solve(near + 1e-3)
+    assert a.stats["factorizations"] > factorizations      # the block did refactorise
+    ra, rb = a.solve(near), b.solve(near)
+    assert ra.energy == rb.energy and ra.phi == rb.phi
+    assert np.array_equal(ra.sigma, rb.sigma)
+    sa, sb = a.get_state(), b.get_state()
+    assert all(np.array_equal(sa[k], sb[k]) for k in sb)

@@ -16,6 +16,7 @@ status.  Non-terminal events (an upkeep, a saddle escaped) are only recorded.
 from __future__ import annotations
 
 import logging
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -326,17 +327,13 @@ class Relaxation:
         the forces between the shape and its translated copy (:data:`FLOOR_SHIFT`) is rounding (and
         the stress solver's tolerance) alone: the largest such change per mean vertex area, over the
         free vertices' normal components.  Two gradient evaluations; the stress solver's guesses are
-        put back, so the run goes on exactly as without the measurement.
+        left as they were (:meth:`StressSolver.unchanged`), so the run goes on exactly as without the measurement.
         """
         obj = self.obj
         P = self.physical()
-        s = obj.stress_solver
-        kept = None if s is None else (s.warm_start(), s._stale, dict(s.last))
-        _, g2, _, _ = obj.energy_and_gradient_physical(P + np.asarray(FLOOR_SHIFT))
-        _, g1, _, _ = obj.energy_and_gradient_physical(P)
-        if s is not None:
-            s.set_warm_start(kept[0])
-            s._stale, s.last = kept[1], kept[2]
+        with (obj.stress_solver.unchanged() if obj.stress_solver is not None else nullcontext()):
+            _, g2, _, _ = obj.energy_and_gradient_physical(P + np.asarray(FLOOR_SHIFT))
+            _, g1, _, _ = obj.energy_and_gradient_physical(P)
         self.work.nfev += 2
         d = np.einsum("ij,ij->i", g1 - g2, obj.normals)
         free = self.free_mask()

@@ -77,6 +77,8 @@ the gradient); the refactorisation policy and the determinism rules are in
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from ..linalg.factor import ldl_arrays, natural_superlu
@@ -294,6 +296,17 @@ class StressSolver:
             raise StressError(f"warm start must have shape {self._warm.shape}, got {W.shape}")
         self._warm[:, :] = W
         self._have_p = bool(have_p)
+
+    @contextmanager
+    def unchanged(self):
+        """A block of calls after which the solver is as before it (kept factor, guesses, flags, ``last``):
+        a measurement inside a run (e.g. the force floor) leaves the run's arithmetic as it was."""
+        kept = (self._lu, self._ldl, self._anchor, None if self._warm is None else self._warm.copy(),
+                self._have_p, self._stale, dict(self.last))
+        try:
+            yield self
+        finally:
+            self._lu, self._ldl, self._anchor, self._warm, self._have_p, self._stale, self.last = kept
 
     @classmethod
     def from_state(cls, faces, defects, defect_vertices, state, **kwargs):
