@@ -7,7 +7,7 @@ import pytest
 from relax.energy.total import Parameters
 from relax.mesh import geometry as geo
 from relax.mesh.base import Mesh
-from relax.mesh.refine import resolution_metric
+from relax.mesh.refine import refine_adaptive, resolution_metric
 from relax.optimize import RelaxOptions, relax_droplet
 from relax.optimize.relaxation import Relaxation
 from shapes.names import TEMPLATE_NAMES
@@ -72,6 +72,35 @@ def test_a_runaway_may_use_its_own_vertex_budget():
     assert first > 50
     same = [h["energy"] for h in short.history if h["iteration"] <= first]
     assert same == [h["energy"] for h in room.history if h["iteration"] <= first]
+
+
+def test_an_over_resolved_stationary_point_is_regraded_before_its_certificate():
+    """A 642-v sphere refined to 0.003 R edges in an equatorial band (what a platelet's rim leaves when the
+    shape has turned into a sphere) at r 0.5, Γ 3: with regrade the stationary point is coarsened there and
+    relaxed again, to a minimum on far fewer vertices, resolved, same volume and disclinations, and within 1 %
+    of the continuum sphere's 3π; kept as it is, the band mesh is a minimum 2 % off."""
+    v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
+    band = lambda V, prot: np.where(np.abs(V[:, 2]) < 0.02, 0.003, 10.0)
+    rr = refine_adaptive(v, f, dv, target=10.0, max_vertices=20000, max_length=band)
+    V, F, DV = np.array(rr.vertices), np.array(rr.faces), np.array(rr.protected)
+    assert len(V) > 10000
+    p = Parameters(0.5, 3.0, 0.0, 0.0)
+    kept = relax_droplet(V, F, d, DV, p)
+    assert kept.status == "minimum" and len(kept.x) == len(V) and not kept.refinements
+    assert kept.fun / (3 * np.pi) - 1 > 0.02
+    res = relax_droplet(V, F, d, DV, p, RelaxOptions(regrade=True))
+    assert res.status == "minimum", res.message
+    grades = [r for r in res.refinements if r["reason"] == "regrade"]
+    assert 1 <= len(grades) <= 2 and len(res.x) < 0.6 * len(V)
+    assert res.resolution["H_edge"] <= RelaxOptions().target
+    assert abs(res.fun / (3 * np.pi) - 1) < 0.01
+    assert res.volume_error < 1e-10
+    # the disclinations are kept (coarsening never removes a protected vertex): same directions
+    q = np.asarray(d.q) != 0
+    a, b = res.x[res.defect_vertices[q]], V[DV[q]]
+    cos = np.einsum("ij,ij->i", a, b) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)
+    assert len(np.unique(res.defect_vertices)) == len(res.defect_vertices) and cos.min() > 0.999
+    Mesh(res.x, res.faces)
 
 
 def test_a_change_of_class_is_an_event_not_an_end():

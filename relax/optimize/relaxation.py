@@ -78,6 +78,13 @@ FLOOR_FACTOR = 3.0
 FLOOR_CAP = 100.0
 #: the rigid translation (R) of that measurement, in x and y (a wall's plane and buoyancy stay put)
 FLOOR_SHIFT = (0.25, -0.15, 0.0)
+#: re-grading (``RelaxOptions.regrade``): an edge is over-resolved when its ``|H| x edge`` is below this
+#: fraction of the target and it is shorter than half the start's mean edge (and not held by a defect core);
+#: a stationary point whose mesh has more than REGRADE_FRACTION of its edges over-resolved (a rim refined
+#: while it was sharp, now smooth) is coarsened there and relaxed again, at most MAX_REGRADES times a run
+REGRADE_BELOW = 0.25
+REGRADE_FRACTION = 0.25
+MAX_REGRADES = 2
 #: tangential smoothing passes after a refinement (:meth:`Relaxation._settle`)
 SETTLE_PASSES = 1
 #: a refinement whose new mesh has a larger H_edge than this multiple of the old one's is refused
@@ -394,7 +401,7 @@ class Relaxation:
             ok = bool(np.all(L <= np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])))
         return h, ok
 
-    def _refined_mesh(self, P, faces, dv, passes=20, budget=None):
+    def _refined_mesh(self, P, faces, dv, passes=20, budget=None, coarsen=None, coarsen_edge=None):
         """Refine (and coarsen where flat) a mesh to the target: ``(RefineResult, defect vertices)``.
 
         ``passes``: split passes at most.  During a run one pass is made per check: the relaxation
@@ -403,18 +410,20 @@ class Relaxation:
 
         The sinks are re-snapped after the refinement; a sink that moves to another vertex is refined
         around again (up to three rounds), so that its core is resolved where it now is.  ``budget``:
-        the vertex budget (default ``max_vertices``).
+        the vertex budget (default ``max_vertices``); ``coarsen``: coarsen where flat first (default the
+        ``coarsen`` option), to edges of at most ``coarsen_edge`` (default the start's mean edge).
         """
         from ..mesh.defects import resnap_sinks
         from ..mesh.refine import refine_adaptive
 
         o = self.opt
         budget = o.max_vertices if budget is None else budget
+        coarsen = o.coarsen if coarsen is None else coarsen
         prot = dv if dv is not None else np.zeros(0, np.int64)
         wall = self.z_wall if self.params.pi > 0 else None
         rr = refine_adaptive(P, faces, prot, target=REFINE_TO * o.target, max_vertices=max(budget, len(P)),
-                             coarsen_below=0.25 * o.target if o.coarsen else None,
-                             coarsen_max_edge=self.edge_start if o.coarsen else None,
+                             coarsen_below=REGRADE_BELOW * o.target if coarsen else None,
+                             coarsen_max_edge=(coarsen_edge or self.edge_start) if coarsen else None,
                              wall_z=wall, max_length=self._size_field(), stall_passes=REFINE_STALL,
                              max_passes=passes)
         rr = self._settle(rr, wall)
@@ -508,6 +517,11 @@ class Relaxation:
             return Event("budget_spent", f"{why}: H_edge {h:.3g} > {o.target:g}, and refinement makes the surface "
                                          f"rougher (H_edge {h2:.3g} at {rr.n_vertices} vertices): the shape has features "
                                          f"finer than its mesh can follow")
+        return self._adopt(rr, faces, dv, P, why, h, h2, e_before)
+
+    def _adopt(self, rr, faces, dv, P, why, h, h2, e_before):
+        """Go on from a refined (or re-graded) mesh, a new segment: a ``refined`` event (``budget_spent`` if the
+        new mesh has no finite energy)."""
         self.faces = faces
         self.dv = dv
         self._set_mesh_scales(rr.vertices, self.faces)
@@ -528,6 +542,53 @@ class Relaxation:
         log.info("refined at iteration %d (%s): %d -> %d vertices, H_edge %.3g -> %.3g", self.ctl.nit, why, len(P),
                  rr.n_vertices, h, h2)
         return Event("refined", f"{why}: {len(P)} -> {rr.n_vertices} vertices")
+
+    def over_resolved(self, P=None):
+        """``(fraction, edge)``: the fraction of the edges that are over-resolved (``|H| x edge`` below
+        ``REGRADE_BELOW x target`` and twice their length still below it, shorter than half the start's mean
+        edge and, with stretching, than half of what the core size field allows) and the edge length they may
+        be coarsened to (0.8 ``REGRADE_BELOW x target`` over the 90th percentile of their ``|H|``, at most the
+        start's mean edge: coarsening removes a vertex only where ``|H|`` times that edge is below the
+        threshold, so it must not sit at it)."""
+        from ..mesh.refine import edge_curvature
+
+        P = self.physical() if P is None else P
+        self.resolution(P)                      # the edge list of this mesh (cached)
+        E = self._edge_cache[1]
+        per_edge, L = edge_curvature(P, self.faces, E)
+        below = REGRADE_BELOW * self.opt.target
+        flat = (2.0 * per_edge < below) & (L < 0.5 * self.edge_start)
+        field = self._size_field()
+        if field is not None:
+            allowed = field(P, self.dv)
+            flat &= 2.0 * L <= np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])
+        if not flat.any():
+            return 0.0, self.edge_start
+        H = np.percentile(per_edge[flat] / L[flat], 90.0)
+        return float(np.mean(flat)), float(min(self.edge_start, 0.8 * below / max(H, 1e-12)))
+
+    def regrade(self, P):
+        """Coarsen a stationary point's mesh where it is over-resolved (and refine where that leaves it short of
+        the target or the cores): a ``refined`` event (the run relaxes on), or None when the mesh is kept."""
+        o = self.opt
+        if not (o.regrade and o.refine) or sum(r["reason"] == "regrade" for r in self.refinements) >= MAX_REGRADES:
+            return None
+        frac, edge = self.over_resolved(P)
+        if frac <= REGRADE_FRACTION:
+            return None
+        h, _ = self.resolution(P)
+        e_before = float(self.lstate.f)
+        rr, dv = self._refined_mesh(P, self.faces, self.dv, budget=max(o.max_vertices, len(P)), coarsen=True,
+                                    coarsen_edge=edge)
+        if rr.n_vertices > (1.0 - 0.5 * REGRADE_FRACTION) * len(P):
+            return None                          # coarsening could not remove much: keep the mesh
+        faces = np.ascontiguousarray(rr.faces, dtype=np.int64)
+        h2, cores2 = self.resolution(rr.vertices, faces, dv)
+        if h2 > o.target or not cores2:
+            return None
+        log.info("stationary at iteration %d with %.0f %% of the edges over-resolved: re-graded", self.ctl.nit,
+                 100 * frac)
+        return self._adopt(rr, faces, dv, P, "regrade", h, h2, e_before)
 
     # -- changes of base and mesh ----------------------------------------------
     def rebase(self):
@@ -822,6 +883,8 @@ class Relaxation:
         """Certify (or not) the current stationary point, escape from a saddle: the event."""
         o = self.opt
         ev = self.check_shape()
+        if ev is None and o.regrade:
+            ev = self.regrade(self.physical())
         if ev is not None:
             return ev
         if not o.certify:

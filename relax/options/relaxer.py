@@ -120,6 +120,12 @@ class RelaxOptions:
     coarsen : bool
         Let a refinement also coarsen where the surface is flat, never beyond the run's starting
         edge length.
+    regrade : bool
+        At a stationary point whose mesh is over-resolved over a quarter of its edges (``|H| × edge``
+        below a quarter of ``target`` on edges shorter than half the start's: a rim refined while it was
+        sharp that has since smoothed out), coarsen there and relax again (at most twice a run) before the
+        certificate.  The coarse level of :func:`relax.workflows.resolved.resolved_minimum` turns it on, so
+        that its fine level (a uniform subdivision) does not quadruple a band of needless vertices.
     resnap_sinks : bool
         After each refinement, put every sink on the vertex nearest its nominal direction
         (:func:`relax.mesh.defects.resnap_sinks`); the disclinations keep their vertices.
@@ -164,6 +170,7 @@ class RelaxOptions:
     runaway_vertices: int = option(0, "int", low=0)
     core_edge: float = option(1.0, "float", low=0.0)
     coarsen: bool = option(False, "bool")
+    regrade: bool = option(False, "bool")
     resnap_sinks: bool = option(True, "bool")
 
     def __post_init__(self):

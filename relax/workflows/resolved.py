@@ -139,7 +139,7 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
     # a runaway needs no fine level: the coarse level may resolve it with the whole budget
     rc = relax_droplet(tpl.mesh.vertices, tpl.mesh.faces, defects, tpl.defect_vertices, params,
                        replace(ro, max_vertices=max(budget_c, o.vertices),
-                               runaway_vertices=o.max_vertices if o.fine else 0))
+                               runaway_vertices=o.max_vertices if o.fine else 0, regrade=ro.regrade or o.fine))
     row = _level_row(rc, rc.initial)
     if rc.status == "minimum" and o.fine and 4 * len(rc.x) - 6 > o.max_vertices:
         row["status"] = "under_resolved"
@@ -150,7 +150,8 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
         return row
     ur = uniform_refine(rc.x, rc.faces, rc.defect_vertices, wall_z=float(rc.x[:, 2].max()) if wall else None)
     dv_fine = resnap_sinks(defects, ur.vertices, ur.faces, ur.protected) if ro.resnap_sinks else ur.protected
-    rf = relax_droplet(ur.vertices, ur.faces, defects, dv_fine, params, replace(ro, max_vertices=o.max_vertices))
+    rf = relax_droplet(ur.vertices, ur.faces, defects, dv_fine, params,
+                      replace(ro, max_vertices=o.max_vertices, regrade=False))   # a uniform subdivision stays one
     _fine_row(row, rc, rf)
     row["seconds"] = time.perf_counter() - t0
     return row
