@@ -214,9 +214,10 @@ class Relaxation:
         self.ctl = Control()
         self.history, self.saddles, self.upkeeps = [], [], []
         self.transitions, self.refinements = [], []
-        self.modes = None             # (vectors (n, k), normals (n, 3)) of the last certificate
         self.eig_start = None         # (n, b) a warm start's modes: the eigensolver's start block on their mesh
         self.block = None             # (n, b) the last certificate's whole block (the next run's eig_start)
+        self._block_k = 0             # how many of its columns are the wanted modes
+        self._block_normals = None    # (n, 3) the base normals they are displacements along
         self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
@@ -227,6 +228,14 @@ class Relaxation:
         self._resolved_at = -1
 
     # -- set-up --------------------------------------------------------------
+    @property
+    def modes(self):
+        """``(vectors (n, k), normals (n, 3))``: the last certificate's wanted modes (the first columns of
+        its block) and the base normals they are along; None before a certificate."""
+        if self.block is None:
+            return None
+        return self.block[:, :self._block_k], self._block_normals
+
     def start(self, vertices, faces, defect_vertices, warm=None):
         """Begin at ``vertices`` (their volume is held); ``warm``: factorisations of the same mesh to reuse."""
         f = np.array(faces, dtype=np.int64)   # own, writable copies (the kernels' one specialisation)
@@ -900,9 +909,8 @@ class Relaxation:
         rec["iteration"] = self.ctl.nit
         rec["energy"] = float(self.lstate.f)
         self.stability = rec
-        k = len(rec["eigenvalues"])
-        self.modes = (vectors[:, :k].copy(), self.obj.normals.copy())
         self.block = vectors.copy()
+        self._block_k, self._block_normals = len(rec["eigenvalues"]), self.obj.normals.copy()
         return self._judge_certificate(rec, vectors[:, 0].copy(), free)
 
     def _judge_certificate(self, rec, mode, free):
