@@ -298,7 +298,7 @@ def test_adaptive_already_resolved_is_a_no_op(template):
 
 def pressed_sphere():
     """The 642-vertex sphere template cut flat by the wall z = 0.8 max z: a contact patch whose rim
-    is a crease (37 degrees), which splits leave sharp (wall edges get plain midpoints)."""
+    is a crease (37 degrees)."""
     t = make_template("sphere", n_vertices=642)
     v = t.mesh.vertices.copy()
     wall = 0.8 * v[:, 2].max()
@@ -306,16 +306,41 @@ def pressed_sphere():
     return v, t.mesh.faces, np.asarray(t.defect_vertices, np.int64), wall
 
 
-def test_adaptive_crease_does_not_converge():
-    """At a crease |H| grows like 1/edge, so |H| x edge stays put (0.44 at the contact rim of the
-    pressed sphere): the run stops on its own, far below a 400,000-vertex budget, reached=False."""
-    v, f, d, wall = pressed_sphere()
-    r = rf.refine_adaptive(v, f, d, target=0.12, max_vertices=400_000, wall_z=wall)
+def test_adaptive_spike_does_not_converge():
+    """At a spike on a kept vertex (one sphere vertex pulled out to 1.6 R, protected) |H| grows like
+    1/edge, so |H| x edge stays put: the run stops on its own, far below a 400,000-vertex budget,
+    reached=False."""
+    t = make_template("sphere", n_vertices=642)
+    v = t.mesh.vertices.copy()
+    v[0] *= 1.6
+    r = rf.refine_adaptive(v, t.mesh.faces, np.array([0]), target=0.12, max_vertices=400_000)
     assert not r.reached
     assert r.n_vertices < 20_000
     assert "not converging" in r.message
-    assert r.H_edge_after > 0.3
+    assert r.H_edge_after > 1.0
     assert_valid(r.vertices, r.faces)
+
+
+def test_adaptive_contact_line_leaves_the_wall_tangentially():
+    """New points on edges leaving the wall follow a surface tangent to it (the droplet is pressed on
+    the wall): the pressed sphere's 37-degree contact rim is rounded off and refinement converges to a
+    target of 0.12, wall vertices on the wall and nothing above it; the platelet template pressed on
+    the wall resolves to 0.3 at the same count as away from it (plain midpoints on those edges kept the
+    rim a crease: 16,381 vertices and not converging)."""
+    v, f, d, wall = pressed_sphere()
+    r = rf.refine_adaptive(v, f, d, target=0.12, max_vertices=400_000, wall_z=wall)
+    assert r.reached and r.n_vertices < 20_000
+    V = np.asarray(r.vertices)
+    assert V[:, 2].max() <= wall and np.sum(V[:, 2] == wall) > np.sum(v[:, 2] == wall)
+    assert_valid(r.vertices, r.faces)
+    p = make_template("platelet", n_vertices=642)
+    pv, pf, pd = p.mesh.vertices, p.mesh.faces, np.asarray(p.defect_vertices, np.int64)
+    top = float(pv[:, 2].max())
+    free = rf.refine_adaptive(pv, pf, pd, target=0.3, max_vertices=16384)
+    pressed = rf.refine_adaptive(pv, pf, pd, target=0.3, max_vertices=16384, wall_z=top)
+    assert free.reached and pressed.reached
+    assert abs(pressed.n_vertices - free.n_vertices) < 0.01 * free.n_vertices
+    assert np.asarray(pressed.vertices)[:, 2].max() <= top
 
 
 def test_adaptive_smooths_an_input_crease_off_the_wall():

@@ -46,8 +46,9 @@ coarsening every input vertex keeps its index.  With ``keep_volume=True``
 every vertex, protected ones included, is mapped by the same similarity
 ``w + s (x - w)`` (``s`` reported, ``|s - 1|`` of the order of the volume
 change of the refinement).  On a wall (``z >= wall_z - wall_tol``) vertices
-stay on the plane: new points on edges touching the wall are plain midpoints,
-no new point goes above ``wall_z``, and the similarity is centred on the wall.
+stay on the plane: new points on edges within the wall are plain midpoints, those
+on edges leaving it follow a surface tangent to the wall there, no new point goes
+above ``wall_z``, and the similarity is centred on the wall.
 """
 from __future__ import annotations
 
@@ -247,8 +248,11 @@ def smooth_midpoints(vertices, faces, edges, *, normals=None, wall_z=None, wall_
     normals : (n, 3) float64, optional
         Unit vertex normals; default :func:`relax.mesh.geometry.vertex_normals`.
     wall_z, wall_tol : float, optional
-        An edge with an endpoint on the wall (``z >= wall_z - wall_tol``) gets
-        its plain midpoint; no point is placed above ``wall_z``.
+        A vertex on the wall (``z >= wall_z - wall_tol``) takes the wall's normal
+        ``+z``: the free surface leaves the wall tangentially (the droplet is
+        pressed on it, no adhesion), so an edge from the contact line down the
+        side follows that curve; an edge with both endpoints on the wall gets its
+        plain midpoint (it stays on the plane); no point is placed above ``wall_z``.
 
     Returns
     -------
@@ -257,6 +261,10 @@ def smooth_midpoints(vertices, faces, edges, *, normals=None, wall_z=None, wall_
     V, F = _arrays(vertices, faces)
     E = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     N = vertex_normals(V, F) if normals is None else np.asarray(normals, dtype=np.float64)
+    if wall_z is not None:
+        on_wall = V[:, 2] >= float(wall_z) - wall_tol
+        N = N.copy()
+        N[on_wall] = (0.0, 0.0, 1.0)
     a, b = E[:, 0], E[:, 1]
     e = V[b] - V[a]
     mid = 0.5 * (V[a] + V[b])
@@ -269,10 +277,9 @@ def smooth_midpoints(vertices, faces, edges, *, normals=None, wall_z=None, wall_
     off[big] *= np.sqrt(cap2[big] / on2[big])[:, None]
     P = mid + off
     if wall_z is not None:
-        wz = float(wall_z)
-        plain = (V[a, 2] >= wz - wall_tol) | (V[b, 2] >= wz - wall_tol)
+        plain = on_wall[a] & on_wall[b]
         P[plain] = mid[plain]
-        np.minimum(P[:, 2], wz, out=P[:, 2], where=~plain)
+        np.minimum(P[:, 2], float(wall_z), out=P[:, 2])
     return P
 
 
@@ -704,11 +711,10 @@ def refine_adaptive(vertices, faces, protected=None, *, target=0.5, max_vertices
     The run stops when the target is met (``reached=True``), when the budget
     is spent, after ``max_passes`` passes, or when the worst edge has not gone
     below its best for ``stall_passes`` passes (refinement is not converging); the vertex
-    count never exceeds ``max_vertices``.  A crease that splits keep sharp (the
-    contact line on a wall, whose edges get plain midpoints) has |H| growing like
-    1/edge and never meets the target: the no-progress rule or the budget ends
-    it.  Off the wall the surface-following points round creases of the input
-    off: the refinement interpolates a smooth surface through the input
+    count never exceeds ``max_vertices``.  A crease that splits keep sharp has |H|
+    growing like 1/edge and never meets the target: the no-progress rule or the
+    budget ends it.  The surface-following points round creases of the input
+    off (at a wall, to a surface tangent to it): the refinement interpolates a smooth surface through the input
     vertices, it does not keep sharp features, and it cannot add detail the
     input lacks (relax again after refining).
 
