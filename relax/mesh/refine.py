@@ -558,7 +558,7 @@ def uniform_refine(vertices, faces, protected=None, *, smooth=True, keep_volume=
 # coarsening
 # ----------------------------------------------------------------------------
 def coarsen_flat(vertices, faces, protected=None, *, below, max_edge=None, min_angle_deg=20.0,
-                 wall_z=None, wall_tol=1e-9, max_retries=4):
+                 wall_z=None, wall_tol=1e-9, max_retries=16):
     """Collapse short edges where the surface is flat.
 
     A vertex may be removed only when it is *flat*, ``|H_i| * max_edge <
@@ -570,7 +570,10 @@ def coarsen_flat(vertices, faces, protected=None, *, below, max_edge=None, min_a
     below``.  Delaunay flips follow.  If a triangle then has an angle below
     ``min(min_angle_deg, the input's smallest angle)``, the old one-rings of
     its vertices are kept too and the step is redone (up to ``max_retries``
-    times; after that nothing is collapsed).
+    times; after that nothing is collapsed).  Each retry can leave one new bad
+    triangle elsewhere (the collapse order changes): a sphere-like droplet's
+    over-resolved 10,089-vertex mesh needed 9-16 retries to go to 1,844 vertices,
+    and with 4 nothing was coarsened at all.
 
     Parameters
     ----------
