@@ -187,6 +187,12 @@ def _merge_refinements(first, second):
 
 
 
+def _edge_allowance(field, P, dv, E):
+    """The longest each edge ``E`` may be under a size field (the shorter of its ends' allowances)."""
+    allowed = field(P, dv)
+    return np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])
+
+
 def _unresolved(h, target, cores):
     """What is not resolved, in words: ``H_edge`` above the target and/or the defect cores."""
     if h > target:
@@ -391,24 +397,28 @@ class Relaxation:
         """``(H_edge, cores_resolved)`` of a mesh (default the current shape): the largest per-edge
         ``|H| x edge`` and whether every edge near a defect core meets ``core_edge`` (not checked,
         True, with ``cores=False``)."""
-        from ..mesh.base import unique_edges
         from ..mesh.refine import edge_curvature
 
         P = self.physical() if P is None else P
         faces = self.faces if faces is None else faces
         dv = self.dv if dv is None else dv
-        key = faces.tobytes()
-        if self._edge_cache is None or self._edge_cache[0] != key:
-            self._edge_cache = (key, unique_edges(faces)[0])
-        E = self._edge_cache[1]
+        E = self._edges(faces)
         per_edge, L = edge_curvature(P, faces, E)
         h = float(np.max(per_edge))
         ok = True
         field = self._size_field(CORE_SLACK) if cores else None
         if field is not None:
-            allowed = field(P, dv)
-            ok = bool(np.all(L <= np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])))
+            ok = bool(np.all(L <= _edge_allowance(field, P, dv, E)))
         return h, ok
+
+    def _edges(self, faces):
+        """The unique edges of ``faces``, (e, 2) int64 (kept for the last mesh asked about)."""
+        from ..mesh.base import unique_edges
+
+        key = faces.tobytes()
+        if self._edge_cache is None or self._edge_cache[0] != key:
+            self._edge_cache = (key, unique_edges(faces)[0])
+        return self._edge_cache[1]
 
     def _refined_mesh(self, P, faces, dv, passes=20, budget=None, coarsen=None, coarsen_edge=None):
         """Refine (and coarsen where flat) a mesh to the target: ``(RefineResult, defect vertices)``.
@@ -562,15 +572,13 @@ class Relaxation:
         from ..mesh.refine import edge_curvature
 
         P = self.physical() if P is None else P
-        self.resolution(P)                      # the edge list of this mesh (cached)
-        E = self._edge_cache[1]
+        E = self._edges(self.faces)
         per_edge, L = edge_curvature(P, self.faces, E)
         below = REGRADE_BELOW * self.opt.target
         flat = (2.0 * per_edge < below) & (L < 0.5 * self.edge_start)
         field = self._size_field()
         if field is not None:
-            allowed = field(P, self.dv)
-            flat &= 2.0 * L <= np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])
+            flat &= 2.0 * L <= _edge_allowance(field, P, self.dv, E)
         if not flat.any():
             return 0.0, self.edge_start
         H = np.percentile(per_edge[flat] / L[flat], 90.0)
@@ -585,7 +593,7 @@ class Relaxation:
         frac, edge = self.over_resolved(P)
         if frac <= REGRADE_FRACTION:
             return None
-        h, _ = self.resolution(P)
+        h, _ = self.resolution(P, cores=False)
         e_before = float(self.lstate.f)
         rr, dv = self._refined_mesh(P, self.faces, self.dv, budget=max(o.max_vertices, len(P)), coarsen=True,
                                     coarsen_edge=edge)
