@@ -314,6 +314,24 @@ def test_sphere_spectrum_converges_to_the_analytic_one():
         assert abs((4 * fine - coarse) / 3 / exact - 1) < 0.005, (l, coarse, fine, exact)
 
 
+def test_certificate_eigenvalue_keeps_second_order_at_large_n():
+    """λ_2 = 19 (r 0.5, Γ 3) from the certificate at 10,242 and 40,962 vertices: error ratio 4 (order 2).
+
+    The assembled Hessian's forward differences lose the smallest eigenvalues' digits as N grows
+    (their rounding is relative to the largest eigenvalue, ~N²): forward, λ_2 reads 18.943 and
+    18.958, an error ratio of 1.3; central (the certificate's default) 18.947 and 18.987, 4.0.
+    """
+    p, exact = Parameters(0.5, 3.0), sphere_lambda(2, 0.5, 3.0)
+    err = {}
+    for n in (10242, 40962):
+        res = relaxed("sphere", n, p, eigenvalues=6)
+        assert res.status == "minimum", res.message
+        lam = [x for x, d in zip(res.stability["eigenvalues"], res.stability["mode"]["degrees"]) if d == 2]
+        assert len(lam) == 5
+        err[n] = exact - float(np.mean(lam))
+    assert err[40962] > 0 and 3.2 < err[10242] / err[40962] < 5.0, err
+
+
 def test_sphere_without_stretching_is_a_saddle_at_the_papers_point():
     """r 10, Γ 0.33, Υ 0: λ_2 = −4 (five-fold); the run ends `saddle` with escape off.
 

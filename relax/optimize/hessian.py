@@ -192,9 +192,12 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
     scheme : {"forward", "central"}
         ``"forward"`` (default): ``(g(X + εn) − g(X)) / ε`` with ``ε = ASSEMBLY_STEP · edge``
         (≈ √machine-ε, the textbook optimum of a one-sided difference): one kernel call per
-        colour plus one at X, entries within ~1e-7 of the central ones (relative to the largest;
-        measured on all three templates), far below what the eigenvalues need.  ``"central"``:
-        ``FD_STEP`` both ways, two calls per colour.
+        colour plus one at X, entries within ~1e-7 of the central ones relative to the largest
+        (measured on all three templates at 642 vertices).  That is relative to the largest
+        eigenvalue, which grows like N²: the smallest eigenvalues lose digits with N (the sphere's
+        l = 2 eigenvalue 10 % low at 655,362 vertices).  ``"central"``: ``FD_STEP`` both ways, two
+        calls per colour, the smallest eigenvalues converge at h² (the certificate's choice,
+        ``RelaxOptions.certify_central``).
 
     Returns
     -------

@@ -811,9 +811,8 @@ class Relaxation:
         ctl.newton_failures += 1
         ctl.radius *= 0.25
         if ctl.newton_failures > 8:
-            ev = self.kink_upkeep()
-            if ev is not None:
-                return ev
+            # first the rounding floor: a point whose force density is rounding is stationary, whatever
+            # the mesh; an upkeep there would only move it off (and cost a reconvergence)
             floor = self.force_floor() if o.gtol_floor * o.gtol < fd <= FLOOR_CAP * o.gtol else 0.0
             if fd <= max(o.gtol_floor * o.gtol, min(FLOOR_FACTOR * floor, FLOOR_CAP * o.gtol)):
                 # the force density is at its rounding floor (within gtol_floor x gtol, or within
@@ -821,6 +820,9 @@ class Relaxation:
                 self.ctl.floor = fd
                 self.ctl.measured_floor = floor or None
                 return None
+            ev = self.kink_upkeep()
+            if ev is not None:
+                return ev
             if ctl.restarts < STALL_RESTARTS:
                 # Newton's model fails (a kink of the energy, e.g. an angle at 90 degrees): back to L-BFGS,
                 # which needs only descent, from an empty memory
@@ -874,7 +876,8 @@ class Relaxation:
             self._colouring = hessian_colouring(self.faces, len(P))
         pattern, colour = self._colouring
         H, calls = assemble_geometric_hessian(P, self.faces, obj.normals, (w["E_W"], w["E_H"], w["E_C"], w["E_G"]),
-                                              p, pattern, colour, z_wall=obj.z_wall, edge=self.edge0)
+                                              p, pattern, colour, z_wall=obj.z_wall, edge=self.edge0,
+                                              scheme="central" if self.opt.certify_central else "forward")
         self.work.assembly_calls += calls
         self.work.nfev += calls
         grad_s = None

@@ -58,9 +58,13 @@ class RelaxOptions:
         forward differences from the gradient already known at the point (one evaluation,
         O(1e-6) relative).  Against the wall (Π > 0) Newton always uses central products.
     certify_central : bool
-        The certificate's stretching products by central differences (two stress solves each): on a
-        graded mesh the forward ones' error, weighed by the small vertices' areas, bounds the
-        eigenvalues' residuals above small eigenvalues.
+        The certificate's Hessian by central differences: the sparse assembly of the geometric terms
+        (two kernel calls a colour) and the stretching products (two stress solves each).  Forward
+        differences' rounding grows with the largest eigenvalue (like N²): with them the sphere's
+        l = 2 eigenvalue (19 at r 0.5, Γ 3) reads 18.943 / 18.958 / 18.762 / 17.11 at 10,242 /
+        40,962 / 163,842 / 655,362 vertices, centrally 18.947 / 18.987 / 18.997 (h² to 19); on a
+        graded mesh the forward stretching products' error, weighed by the small vertices' areas,
+        bounds the eigenvalues' residuals above small eigenvalues.
     gtol_floor : float
         When Newton can lower neither the energy nor the force density and the force density is
         within this factor of gtol, the point is taken as stationary (its rounding floor) and certified.
