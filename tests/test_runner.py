@@ -107,6 +107,41 @@ def test_bad_parameters_fail_before_work(tmp_path, field, value, message):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("kw, message", [
+    (dict(vertices=2500, start_vertices=642), "vertices 2500 is not a subdivision of start_vertices 642: 1 -> 4 "
+                                               "subdivisions give 2562, 10242, 40962"),
+    (dict(vertices=642, start_vertices=642), "vertices 642 is not a subdivision of start_vertices 642"),
+    (dict(shape=None, mesh="drop.vtu", start_vertices=642), "start_vertices .* goes with shape"),
+])
+def test_bad_coarse_to_fine_fails_before_work(tmp_path, kw, message):
+    with pytest.raises(ConfigError, match=message):
+        RunConfig(**_cfg(tmp_path, **kw))
+    assert not (tmp_path / "x").exists()
+
+
+def test_coarse_to_fine_run_is_the_direct_runs_minimum_in_fewer_fine_iterations(tmp_path):
+    """642 -> 2562 vertices against the 2562 template relaxed directly (r 0.5, Γ 3): the same certified
+    sphere (the continuum minimum on two meshes of the same count: measured 5.6e-6 apart in E, 3e-5 in
+    λ_2), the fine level in 4 iterations (13 direct); the levels are in the summary; an interrupted
+    fine level resumes bit for bit."""
+    direct, _ = run_relaxation(RunConfig(**_cfg(tmp_path, out=str(tmp_path / "d"), vertices=2562)),
+                               handle_signals=False)
+    c2f = RunConfig(**_cfg(tmp_path, out=str(tmp_path / "c"), vertices=2562, start_vertices=642))
+    res, summ = run_relaxation(c2f, handle_signals=False)
+    assert res.status == direct.status == "minimum", res.message
+    assert len(res.x) == 2562 and summ["vertices"]["initial"] == 2562
+    assert abs(res.fun / direct.fun - 1) < 1e-4 and abs(res.fun / (3 * np.pi) - 1) < 0.01
+    assert abs(res.stability["lambda_min"] / direct.stability["lambda_min"] - 1) < 1e-3
+    assert res.nit <= direct.nit // 2, (res.nit, direct.nit)
+    levels = summ["source"]["coarse_to_fine"]["levels"]
+    assert [lv["vertices"] for lv in levels] == [642] and levels[0]["status"] == "stationary"
+    part = RunConfig(**_cfg(tmp_path, out=str(tmp_path / "p"), vertices=2562, start_vertices=642))
+    _, s_part = run_relaxation(part, stop_after=max(res.nit // 2, 1), handle_signals=False)
+    assert s_part["status"] == "interrupted"
+    resumed, _ = run_relaxation(part, resume=True, handle_signals=False)
+    assert np.array_equal(resumed.x, res.x) and resumed.nit == res.nit
+
+
 def test_bad_meshes_and_defects(tmp_path):
     s = trimesh.creation.icosphere(2)
     open_mesh = tmp_path / "open.stl"

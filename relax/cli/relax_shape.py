@@ -5,6 +5,8 @@
 at fixed volume, against the top wall.  Examples (``droplet-relax relax`` takes the same options):
 
     python scripts/relax_shape.py --shape icosahedron --vertices 2562 --r 0.5 --gamma 3 --out runs/ico2sphere
+    python scripts/relax_shape.py --shape icosahedron --vertices 163842 --start-vertices 642 --r 0.5 --gamma 3 \
+        --out runs/big                                          # coarse to fine: 642 -> 2562 -> ... -> 163842
     python scripts/relax_shape.py --mesh drop.vtu --defects drop_defects.csv --r 10 --gamma 0.33 --upsilon 4 --out runs/x
     python scripts/relax_shape.py --config run.toml            # [run] keys at the top, a [relax] table
     python scripts/relax_shape.py --resume runs/ico2sphere     # continue a stopped run
@@ -22,7 +24,7 @@ import sys
 __all__ = ["KEYS", "build_parser", "main"]
 
 #: command-line options of the [run] section, and of the [relax] section (flag dest -> option)
-RUN_KEYS = ("shape", "vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "out", "checkpoint_every",
+RUN_KEYS = ("shape", "vertices", "start_vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "out", "checkpoint_every",
             "snapshot_every", "movie_frames")
 RELAX_FLAGS = {"max_iter": "max_iter", "tol": "gtol", "eigenvalues": "eigenvalues"}
 KEYS = RUN_KEYS + tuple(RELAX_FLAGS)
@@ -34,6 +36,9 @@ def build_parser(prog=None):
     src = p.add_argument_group("what to relax")
     src.add_argument("--shape", help="template: sphere, icosahedron or platelet")
     src.add_argument("--vertices", type=int, help="template resolution (default 2562)")
+    src.add_argument("--start-vertices", dest="start_vertices", type=int,
+                     help="coarse to fine: relax the template at this resolution, subdivide 1 -> 4 and relax "
+                          "again up to --vertices (e.g. 642 -> 40962); the certificate is the fine level's")
     src.add_argument("--mesh", help="a closed triangle mesh file instead of a template")
     src.add_argument("--defects", help="defect file for --mesh (authors' format or our CSV); "
                                        "default: the icosahedral layout")

@@ -77,7 +77,7 @@ Statuses (:data:`STATUSES`)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -300,7 +300,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
 def _result(run, status, message, seconds):
     P = run.physical()
     kept = {}
-    perm = None if run.obj.stress_solver is None else run.obj.stress_solver.perm
+    perm = run.record_perm()
     final = record(P, run.faces, run.defects, run.dv, run.params, run.z_wall, keep=kept, perm=perm,
                    stress=run.obj.stress_at(P))
     upk = {"count": len(run.upkeeps), "energy_change": float(sum(r["energy_change"] for r in run.upkeeps)),
@@ -357,3 +357,95 @@ def relax_from(previous, params: Parameters, options=None, *, vertices=None, cal
     X = previous.x if vertices is None else vertices
     return relax_droplet(X, previous.faces, previous.warm.defects, previous.defect_vertices, params, options,
                          callback=callback, phi=phi, warm=previous.warm)
+
+
+def subdivide_result(res, defects, options=None, *, wall=False):
+    """A relaxed shape subdivided once: ``(vertices, faces, defect_vertices)`` of the next level.
+
+    Every triangle becomes four (:func:`relax.mesh.refine.uniform_refine`, surface-following new
+    points, the volume restored exactly); defects keep their vertices and the sinks are re-snapped
+    (``options.resnap_sinks``).  ``wall``: the top wall at the shape's highest point holds its
+    contact line (Π > 0).
+    """
+    from ..mesh.defects import resnap_sinks
+    from ..mesh.refine import uniform_refine
+
+    o = RelaxOptions() if options is None else options
+    ur = uniform_refine(res.x, res.faces, res.defect_vertices, wall_z=float(res.x[:, 2].max()) if wall else None)
+    dv = ur.protected
+    if o.resnap_sinks and defects is not None and dv is not None:
+        dv = resnap_sinks(defects, ur.vertices, ur.faces, dv)
+    return ur.vertices, ur.faces, dv
+
+
+@dataclass
+class CoarseStart:
+    """The start of a coarse-to-fine relaxation's last level (:func:`coarse_to_fine`).
+
+    vertices : (n, 3) float64, faces : (m, 3) int64, defect_vertices : (k,) int64 or None
+        The last coarse level's shape subdivided: the fine level's start.
+    levels : list of dict
+        Per coarse level: ``vertices, status, iterations, E, gnorm, seconds``.
+    result : RelaxResult
+        The last coarse level's result.
+    stopped : bool
+        A coarse level did not end stationary (its ``result`` is then the run's outcome).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    defect_vertices: np.ndarray | None
+    levels: list
+    result: RelaxResult
+    stopped: bool = False
+
+
+def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters, options=None, *, levels):
+    """Relax, subdivide, relax ... ``levels`` times: the start of a fine relaxation (Surface Evolver's practice).
+
+    Each coarse level is relaxed on its own uniform mesh (``refine`` and the certificate off: a
+    coarse level only carries the shape to the next), then subdivided (:func:`subdivide_result`).
+    The fine level, ``4^levels`` times the triangles, is the caller's :func:`relax_droplet`: its
+    iterations are the few a nearly relaxed shape needs, and its certificate is the run's.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    defects, defect_vertices, params, options
+        As in :func:`relax_droplet`.
+    levels : int
+        Subdivisions (>= 1): the fine level has ``4^levels (n - 2) + 2`` vertices.
+
+    Returns
+    -------
+    CoarseStart
+
+    Examples
+    --------
+    >>> from shapes.templates import make_template
+    >>> from relax.energy.total import Parameters
+    >>> v, f, d, dv = make_template("icosahedron", n_vertices=642).arrays()
+    >>> p = Parameters(0.5, 3.0, 0.0, 0.0)
+    >>> start = coarse_to_fine(v, f, d, dv, p, levels=1)
+    >>> len(start.vertices), start.levels[0]["status"]
+    (2562, 'stationary')
+    >>> relax_droplet(start.vertices, start.faces, d, start.defect_vertices, p).status
+    'minimum'
+    """
+    if int(levels) != levels or levels < 1:
+        raise ValueError(f"levels must be a whole number >= 1, got {levels!r}")
+    o = RelaxOptions() if options is None else options
+    coarse = replace(o, certify=False, refine=False)
+    V, F, dv = vertices, faces, defect_vertices
+    recs = []
+    # without stretching (Υ 0) a coarse level needs no stress solve: its records' E_S is not wanted
+    d = defects if params.upsilon > 0 else None
+    for _ in range(int(levels)):
+        res = relax_droplet(V, F, d, dv, params, coarse)
+        recs.append({"vertices": int(len(V)), "status": res.status, "iterations": int(res.nit), "E": float(res.fun),
+                     "gnorm": float(res.gnorm), "seconds": float(res.seconds)})
+        if res.status != "stationary":
+            return CoarseStart(res.x, res.faces, res.defect_vertices, recs, res, stopped=True)
+        V, F, dv = subdivide_result(res, defects, o, wall=params.pi > 0)
+    return CoarseStart(V, F, dv, recs, res)

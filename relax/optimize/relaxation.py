@@ -72,6 +72,9 @@ STALL_RESTARTS = 3
 #: rounding floor (:meth:`Relaxation.force_floor`): the floor grows like N² (1.8e-9 at 10,242 vertices,
 #: 5.4e-7 at 163,842, 9.0e-6 at 655,362 for the sphere at r 0.5, Γ 3), above any fixed gtol at large N
 FLOOR_FACTOR = 3.0
+#: Newton rejections in a row after which a force density within FLOOR_CAP x gtol is measured against
+#: its floor (a stall at the floor costs this many trial steps, not 9: at 163,842 vertices 0.3 s each)
+FLOOR_PROBE = 3
 #: ... but never above this multiple of gtol: a floor that high is not rounding of a sound mesh but of
 #: sliver triangles (a platelet's rim at 0.01 degrees measured 1e-4 at 10,089 vertices), and a point
 #: there is ``stalled``, not certified
@@ -229,6 +232,7 @@ class Relaxation:
         self.seconds0 = 0.0
         self._mesh_key = None
         self._order = None
+        self._floor_probe = None      # ((iteration, force density), floor): the last floor measurement
         self._colouring = None
         self._edge_cache = None
         self._resolved_at = -1
@@ -266,9 +270,19 @@ class Relaxation:
         self.work.nfev += 1
         # the start's record: its stress is the first evaluation's (no second solve)
         P0 = self.obj.physical(self.lstate.x)
-        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm,
+        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm or self.record_perm(),
                               stress=self.obj.stress_at(P0))
         self.family = self.initial["family"]
+
+    def record_perm(self):
+        """An elimination order for a record's stress solve on the current mesh: the stress solver's, else
+        the metric's when it orders every vertex (the same nested dissection of the same vertex graph:
+        at Υ 0 a record's solve then needs no ordering of its own), else None."""
+        if self.obj.stress_solver is not None:
+            return self.obj.stress_solver.perm
+        if self._order is not None and len(self._order) == len(self.obj.base):
+            return self._order
+        return None
 
     def _build(self, base, stress_solver=None, stress_state=None):
         """Objective and metric on a new base.
@@ -341,6 +355,13 @@ class Relaxation:
         """The base normals are too far from the shape's own to certify along them."""
         return (float(np.max(np.abs(self.lstate.x))) > 1e-3 * self.edge0
                 and self.normal_tilt() > self.opt.certify_tilt)
+
+    def _floor_at(self, fd):
+        """:meth:`force_floor` at the current point, measured once per stall (iteration and force density)."""
+        key = (self.ctl.nit, float(fd))
+        if self._floor_probe is None or self._floor_probe[0] != key:
+            self._floor_probe = (key, self.force_floor())
+        return self._floor_probe[1]
 
     def force_floor(self):
         """The force density's rounding floor at the current state, measured (κ/R³).
@@ -810,10 +831,17 @@ class Relaxation:
         self.work.newton_rejected += 1
         ctl.newton_failures += 1
         ctl.radius *= 0.25
+        if ctl.newton_failures == FLOOR_PROBE and o.gtol < fd <= FLOOR_CAP * o.gtol:
+            # a few rejections in a row near gtol: is the force density rounding?  (a rejected step
+            # moves nothing, so the measurement holds for the rest of this stall)
+            floor = self._floor_at(fd)
+            if fd <= min(FLOOR_FACTOR * floor, FLOOR_CAP * o.gtol):
+                self.ctl.floor, self.ctl.measured_floor = fd, floor
+                return None
         if ctl.newton_failures > 8:
             # first the rounding floor: a point whose force density is rounding is stationary, whatever
             # the mesh; an upkeep there would only move it off (and cost a reconvergence)
-            floor = self.force_floor() if o.gtol_floor * o.gtol < fd <= FLOOR_CAP * o.gtol else 0.0
+            floor = self._floor_at(fd) if o.gtol_floor * o.gtol < fd <= FLOOR_CAP * o.gtol else 0.0
             if fd <= max(o.gtol_floor * o.gtol, min(FLOOR_FACTOR * floor, FLOOR_CAP * o.gtol)):
                 # the force density is at its rounding floor (within gtol_floor x gtol, or within
                 # FLOOR_FACTOR of the floor measured at this state): certify here

@@ -37,8 +37,7 @@ from dataclasses import replace
 
 from ..energy.total import TERMS, Parameters
 from ..mesh.defects import resnap_sinks
-from ..mesh.refine import uniform_refine
-from ..optimize import RelaxOptions, relax_droplet
+from ..optimize import RelaxOptions, relax_droplet, subdivide_result
 from ..options.resolve import ResolveOptions
 
 __all__ = ["ResolveOptions", "ORDERS", "resolved_minimum", "extrapolate", "resnap_sinks", "ROW_KEYS"]
@@ -148,9 +147,8 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
     if row["status"] != "minimum" or not o.fine:
         row["seconds"] = time.perf_counter() - t0
         return row
-    ur = uniform_refine(rc.x, rc.faces, rc.defect_vertices, wall_z=float(rc.x[:, 2].max()) if wall else None)
-    dv_fine = resnap_sinks(defects, ur.vertices, ur.faces, ur.protected) if ro.resnap_sinks else ur.protected
-    rf = relax_droplet(ur.vertices, ur.faces, defects, dv_fine, params,
+    V, F, dv_fine = subdivide_result(rc, defects, ro, wall=wall)
+    rf = relax_droplet(V, F, defects, dv_fine, params,
                       replace(ro, max_vertices=o.max_vertices, regrade=False))   # a uniform subdivision stays one
     _fine_row(row, rc, rf)
     row["seconds"] = time.perf_counter() - t0

@@ -32,7 +32,7 @@ import os
 import signal
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import ClassVar
 from pathlib import Path
 
@@ -79,7 +79,12 @@ class RunConfig:
         Material point (SPEC section 1): r = H0 R, Gamma, Upsilon, Pi.
     shape : {"sphere", "icosahedron", "platelet"} or None
     vertices : int
-        Template resolution.
+        Template resolution (with ``start_vertices``: the fine level's vertex count).
+    start_vertices : int
+        Coarse to fine (0: off): the template at this resolution is relaxed, subdivided 1 -> 4 and
+        relaxed again until it has ``vertices`` (:func:`relax.optimize.coarse_to_fine`); the coarse
+        levels carry the shape (no certificate), the fine level is the run.  ``vertices`` must be
+        ``4^k (start_vertices - 2) + 2`` for some k >= 1 (642 -> 2562, 10242, 40962, ...).
     mesh, defects : str or None
         A closed mesh file and its defect file instead of a template.
     core : float
@@ -107,6 +112,7 @@ class RunConfig:
     pi: float = option(0.0, "float", low=0.0)
     shape: str | None = option(None, "str", choices=TEMPLATE_NAMES, optional=True)
     vertices: int = option(2562, "int", low=12)
+    start_vertices: int = option(0, "int", low=0)
     mesh: str | None = option(None, "str", optional=True)
     defects: str | None = option(None, "str", optional=True)
     core: float = option(DEFAULT_CORE, "float", low=0.0, unit="R")
@@ -123,6 +129,16 @@ class RunConfig:
         if self.defects is not None and self.mesh is None:
             raise ConfigError("defects (a file) goes with mesh")
         validate(self, ConfigError)
+        if self.start_vertices:
+            if self.shape is None:
+                raise ConfigError("start_vertices (coarse to fine) goes with shape (a template), not with mesh")
+            counts = [4 * self.start_vertices - 6]
+            while counts[-1] < self.vertices or len(counts) < 3:
+                counts.append(4 * counts[-1] - 6)
+            if self.vertices not in counts:
+                raise ConfigError(f"vertices {self.vertices} is not a subdivision of start_vertices "
+                                  f"{self.start_vertices}: 1 -> 4 subdivisions give "
+                                  f"{', '.join(str(c) for c in counts[:3])}, ...")
         if isinstance(self.relax, dict):
             object.__setattr__(self, "relax", _relax_options(self.relax))
         elif not isinstance(self.relax, RelaxOptions):
@@ -198,6 +214,26 @@ class Prepared:
     defect_vertices: np.ndarray | None
     fingerprint: str
     meta: dict = field(default_factory=dict)
+    coarse: object = None       # CoarseStart of a coarse-to-fine run
+
+
+def _coarse_levels(prep: Prepared, config: RunConfig) -> Prepared:
+    """The coarse levels of a coarse-to-fine run: ``prep`` with the fine level's start mesh."""
+    from ..optimize import coarse_to_fine
+
+    k, n = 0, config.start_vertices
+    while n < config.vertices:
+        k, n = k + 1, 4 * n - 6
+    t = time.perf_counter()
+    cs = coarse_to_fine(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
+                        config.options(), levels=k)
+    for lv in cs.levels:
+        log.info("coarse level %d vertices: %s, %d iterations, E = %.10g, force density %.3g (%.1f s)",
+                 lv["vertices"], lv["status"], lv["iterations"], lv["E"], lv["gnorm"], lv["seconds"])
+    meta = dict(prep.meta, coarse_to_fine={"levels": cs.levels, "seconds": time.perf_counter() - t,
+                                           "stopped": cs.stopped})
+    return replace(prep, vertices=cs.vertices, faces=cs.faces, defect_vertices=cs.defect_vertices, meta=meta,
+                   coarse=cs)
 
 
 def _fingerprint(vertices, faces, defect_vertices, config: RunConfig):
@@ -207,6 +243,8 @@ def _fingerprint(vertices, faces, defect_vertices, config: RunConfig):
     if defect_vertices is not None:
         h.update(np.ascontiguousarray(defect_vertices, np.int64).tobytes())
     physics = {k: getattr(config, k) for k in ("r", "gamma", "upsilon", "pi", "core")}
+    if config.start_vertices:     # coarse to fine: the start mesh is the template's coarse one
+        physics["levels_to"] = config.vertices
     h.update(json.dumps(physics, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
@@ -234,7 +272,7 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
     if config.shape is not None:
         from shapes.templates import make_template
 
-        t = make_template(config.shape, n_vertices=config.vertices, core=config.core)
+        t = make_template(config.shape, n_vertices=config.start_vertices or config.vertices, core=config.core)
         v, f, defects, dv = t.arrays()
         meta = {"template": t.meta}
     else:
@@ -357,6 +395,10 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             log.info("%s already finished; recomputing its summary from scratch is not needed", out)
             return None, json.loads((out / "summary.json").read_text())
     else:
+        if config.start_vertices:
+            # the coarse levels (seconds) run before anything is written: an interrupted one leaves the
+            # folder free for a new start; the fine level is the run (checkpoints, snapshots, resume)
+            prep = _coarse_levels(prep, config)
         write_json(out / "config.json", {"format": 2, **config.as_dict(), "fingerprint": prep.fingerprint,
                                          "provenance": provenance()})
 
@@ -404,8 +446,11 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
         return want_stop
 
     try:
-        res = relax_droplet(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
-                            config.options(), state=state, callback=callback)
+        if prep.coarse is not None and prep.coarse.stopped:
+            res = prep.coarse.result      # a coarse level ended the run (not stationary): its outcome
+        else:
+            res = relax_droplet(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
+                                config.options(), state=state, callback=callback)
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
