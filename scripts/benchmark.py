@@ -799,28 +799,32 @@ def case_metric_backends(repeat):
                       f"difference {r['rel_diff_E']:.1e}, lambda_min {r['rel_diff_lambda_min']:.1e}"]}
 
 
-#: run a script (argv[1:]) and print the process's peak resident memory (kB) to stderr
-_PEAK_RSS_CODE = ("import resource, runpy, sys\n"
-                  "sys.argv = sys.argv[1:]\n"
-                  "try:\n"
-                  "    runpy.run_path(sys.argv[0], run_name='__main__')\n"
-                  "except SystemExit:\n"
-                  "    pass\n"
-                  "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n")
+def _run_measured(argv):
+    """Run ``argv`` to its end: (wall seconds, peak resident memory of that process in MB, stderr).
+
+    The peak is the child's own ``ru_maxrss`` from ``os.wait4`` (the scripts end by ``os._exit``, so a
+    wrapper that prints it at exit would never run)."""
+    with tempfile.TemporaryFile() as err:
+        t = time.perf_counter()
+        p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, env=_env())
+        _, status, usage = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t
+        p.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        return wall, usage.ru_maxrss / 1024.0, err.read().decode(errors="replace")
 
 
-def _scaling_run(out, n, upsilon, render=False):
-    """One relax_shape.py process (icosahedron -> sphere, r 0.5, Gamma 3): wall time, peak RSS, summary."""
+def _scaling_run(out, n, upsilon, render=False, start=0):
+    """One relax_shape.py process (icosahedron -> sphere, r 0.5, Gamma 3): wall time, peak RSS, summary.
+    ``start``: coarse to fine from that template (``--start-vertices``)."""
     script = HERE / "relax_shape.py"
-    argv = [sys.executable, "-c", _PEAK_RSS_CODE,
-            str(script), "--shape", "icosahedron", "--vertices", str(n), "--r", "0.5", "--gamma", "3",
-            "--upsilon", str(upsilon), "--out", str(out), "--quiet"] + ([] if render else ["--no-render"])
-    t = time.perf_counter()
-    r = subprocess.run(argv, capture_output=True, text=True, env=_env())
-    wall = time.perf_counter() - t
-    rss = [int(line.split()[1]) for line in r.stderr.splitlines() if line.startswith("MAXRSS")]
-    summ = json.loads((out / "summary.json").read_text())
-    return wall, (rss[-1] / 1024.0 if rss else float("nan")), summ
+    argv = [sys.executable, str(script), "--shape", "icosahedron", "--vertices", str(n), "--r", "0.5", "--gamma", "3",
+            "--upsilon", str(upsilon), "--out", str(out), "--quiet"] + ([] if render else ["--no-render"]) \
+        + (["--start-vertices", str(start)] if start else [])
+    wall, rss, err = _run_measured(argv)
+    if not (out / "summary.json").exists():
+        raise RuntimeError(f"relax_shape.py wrote no summary in {out}:\n{err[-2000:]}")
+    return wall, rss, json.loads((out / "summary.json").read_text())
 
 
 def case_scaling(repeat):
@@ -832,11 +836,16 @@ def case_scaling(repeat):
     rows, notes = [], []
     with tempfile.TemporaryDirectory(prefix="bench_scaling_") as tmp:
         _scaling_run(Path(tmp) / "warm", 2562, 0.0)              # compile caches warm, not timed
-        for ups, ns in ((0.0, sizes), (4.0, (40962, 163842))):
+        _scaling_run(Path(tmp) / "warm_c2f", 2562, 0.0, start=642)
+        for ups, ns, start in ((0.0, sizes, 0), (4.0, (40962, 163842), 0), (0.0, sizes[1:], 642)):
             for n in ns:
-                wall, rss, summ = _scaling_run(Path(tmp) / f"u{ups:g}_{n}", n, ups)
-                rows.append({"vertices": n, "upsilon": ups, "wall_s": wall, "relaxation_s": summ["seconds"],
-                             "peak_MB": rss, "iterations": summ["iterations"], "status": summ["status"],
+                wall, rss, summ = _scaling_run(Path(tmp) / f"u{ups:g}_{n}_{start}", n, ups, start=start)
+                lv_rec = (summ.get("source") or {}).get("coarse_to_fine") or {}
+                rows.append({"vertices": n, "upsilon": ups, "start": start, "wall_s": wall,
+                             "relaxation_s": summ["seconds"], "coarse_s": lv_rec.get("seconds", 0.0),
+                             "peak_MB": rss, "iterations": summ["iterations"],
+                             "coarse_iterations": [lv["iterations"] for lv in lv_rec.get("levels", [])],
+                             "status": summ["status"],
                              "lambda_min": (summ.get("stability") or {}).get("lambda_min")})
         evo = {}
         if evolver_available():
@@ -852,30 +861,37 @@ def case_scaling(repeat):
                     evo[n] = None
                     notes.append(f"Evolver at {n}: {type(exc).__name__} after {time.perf_counter() - t0:.0f} s "
                                  f"(reported as > 600 s)")
-    base = [r for r in rows if r["upsilon"] == 0.0]
+    base = [r for r in rows if r["upsilon"] == 0.0 and not r["start"]]
     n0 = base[0]["iterations"]
     slope = float(np.polyfit(np.log([r["vertices"] for r in base]), np.log([r["wall_s"] for r in base]), 1)[0])
+    c2f = [r for r in rows if r["start"]]
+    slope_c2f = float(np.polyfit(np.log([r["vertices"] for r in c2f]), np.log([r["wall_s"] for r in c2f]), 1)[0])
     for r in rows:
         if r["upsilon"] == 0.0 and r["vertices"] in evo:
             e = evo[r["vertices"]]
             r["evolver_s"] = e
             r["ratio_vs_evolver"] = None if e is None else r["wall_s"] / e
-    table = ["vertices  Upsilon  wall(s)  relax(s)  peak(MB)  its  status    lambda_min  Evolver(s)  ours/Evolver"]
+    table = ["vertices  Upsilon  start  wall(s)  relax(s)  coarse(s)  peak(MB)  its  status    lambda_min  "
+             "Evolver(s)  ours/Evolver"]
     for r in rows:
         e = r.get("evolver_s", "")
-        table.append(f"{r['vertices']:8d}  {r['upsilon']:5g}  {r['wall_s']:8.1f}  {r['relaxation_s']:8.1f}  "
+        table.append(f"{r['vertices']:8d}  {r['upsilon']:5g}  {r['start'] or '-':>5}  {r['wall_s']:8.1f}  "
+                     f"{r['relaxation_s']:8.1f}  {r['coarse_s']:8.1f}  "
                      f"{r['peak_MB']:8.0f}  {r['iterations']:3d}  {r['status']:9s} {r['lambda_min'] or float('nan'):10.4g}"
                      f"  {('> 600' if e is None else f'{e:.1f}') if 'evolver_s' in r else '':>10s}"
                      f"  {'' if r.get('ratio_vs_evolver') is None else format(r['ratio_vs_evolver'], '.3f'):>12s}")
-    notes = [f"log-log slope of wall time against N (Upsilon 0): {slope:.2f} (target <= 1.25); iterations "
-             f"{[r['iterations'] for r in base]} (<= 1.5 x the 10,242 count {n0}: "
-             f"{all(r['iterations'] <= 1.5 * n0 for r in base)})"] + notes + table
+    notes = [f"log-log slope of wall time against N (Upsilon 0, from the template at N): {slope:.2f} (target <= "
+             f"1.25); iterations {[r['iterations'] for r in base]} (<= 1.5 x the 10,242 count {n0}: "
+             f"{all(r['iterations'] <= 1.5 * n0 for r in base)})",
+             f"coarse to fine from 642 (--start-vertices 642): slope {slope_c2f:.2f}, fine-level iterations "
+             f"{[r['iterations'] for r in c2f]}, coarse levels' {[r['coarse_iterations'] for r in c2f]}"] \
+        + notes + table
     big = base[-1]
     return {"case": "scaling", "what": "icosahedron -> sphere (r 0.5, Gamma 3) to a certified minimum, whole "
             "relax_shape.py processes without the picture, 10,242 to 655,362 vertices (and Upsilon 4 at 40,962, "
             "163,842) against Surface Evolver's coarse-to-fine + hessian_seek (capped at 600 s)",
             "ours": {"median_s": big["wall_s"], "min_s": big["wall_s"], "n": 1}, "target_s": None,
-            "rows": rows, "slope": slope, "notes": notes}
+            "rows": rows, "slope": slope, "slope_coarse_to_fine": slope_c2f, "notes": notes}
 
 
 def case_continuation(repeat):
