@@ -270,7 +270,8 @@ class Relaxation:
         self.work.nfev += 1
         # the start's record: its stress is the first evaluation's (no second solve)
         P0 = self.obj.physical(self.lstate.x)
-        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm or self.record_perm(),
+        perm = perm if perm is not None else self.record_perm()
+        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm,
                               stress=self.obj.stress_at(P0))
         self.family = self.initial["family"]
 
