@@ -24,8 +24,8 @@ import sys
 __all__ = ["KEYS", "build_parser", "main"]
 
 #: command-line options of the [run] section, and of the [relax] section (flag dest -> option)
-RUN_KEYS = ("shape", "vertices", "start_vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "out", "checkpoint_every",
-            "snapshot_every", "movie_frames")
+RUN_KEYS = ("shape", "vertices", "start_vertices", "mesh", "defects", "r", "gamma", "upsilon", "pi", "core", "out",
+            "checkpoint_every", "snapshot_every", "movie_frames")
 RELAX_FLAGS = {"max_iter": "max_iter", "tol": "gtol", "eigenvalues": "eigenvalues"}
 KEYS = RUN_KEYS + tuple(RELAX_FLAGS)
 
