@@ -69,3 +69,22 @@ def test_interrupted_run_keeps_one_series(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == res.nit and steps[0] == 0
     assert frames[-1].status == res.status
     assert all(math.isfinite(fr.E) for fr in frames)
+
+
+def test_equal_faces_keep_the_snapshot_stress_solver(tmp_path):
+    """The first frame is written from the prepared mesh, the next ones from the relaxer's copy of it:
+    equal triangles keep the snapshots' stress solver (its factorisation, 2.9 s at 163,842 vertices),
+    and frame 1's sigma2 then comes from its reuse path; other triangles get a new one."""
+    from relax.workflows.snapshots import Snapshots
+    from shapes.templates import make_template
+
+    v, f, d, dv = make_template("icosahedron", n_vertices=642).arrays()
+    snaps = Snapshots(tmp_path, d, movie_frames=24, max_iter=100, snapshot_every=10)
+    snaps.first(v, f, dv)
+    solver = snaps._solver[2]
+    rng = np.random.default_rng(3)
+    moved = v * (1 + 1e-4 * rng.standard_normal((len(v), 1)))
+    snaps.write(1, moved, f.copy(), dv, energy=0.0, gnorm=0.0, status="lbfgs")
+    assert snaps._solver[2] is solver and not solver.last["factorized"]
+    snaps.write(2, moved, f[:, [0, 2, 1]].copy(), dv, energy=0.0, gnorm=0.0, status="lbfgs")
+    assert snaps._solver[2] is not solver

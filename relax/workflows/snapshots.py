@@ -35,6 +35,13 @@ __all__ = ["Snapshots", "schedule_ratio"]
 log = logging.getLogger(__name__)
 
 
+def _same(a, b):
+    """The same triangles: the same array, or equal ones (the run's first frame is written from the prepared
+    mesh, the next from the relaxer's copy of it; a new stress solver for equal faces cost a factorisation,
+    2.9 s at 163,842 vertices)."""
+    return a is b or (a.shape == b.shape and np.array_equal(a, b))
+
+
 def schedule_ratio(movie_frames, max_iter):
     """Growth factor q of the geometric schedule: frame k near iteration q^k, ``movie_frames`` of
     them up to ``max_iter`` (at least 1.05)."""
@@ -90,7 +97,7 @@ class Snapshots:
             from ..stress.poisson import StressError, StressSolver
 
             try:
-                if self._solver is None or self._solver[0] is not faces or not np.array_equal(self._solver[1], dv):
+                if self._solver is None or not _same(self._solver[0], faces) or not np.array_equal(self._solver[1], dv):
                     self._solver = (faces, np.array(dv), StressSolver(P, faces, self.defects, dv))
                 stress = self._solver[2].solve(P)
             except StressError as exc:     # a picture field: the run goes on without it
