@@ -235,7 +235,7 @@ def test_a_stall_at_the_measured_rounding_floor_is_certified():
 def test_a_stall_at_the_floor_is_certified_before_any_upkeep():
     """Newton's stall at the rounding floor is a stationary point: it is certified there, not sent to a
     stall upkeep first (which moves the point off it and costs a reconvergence: the 655,362-vertex
-    sphere ran 27 iterations, 2 upkeeps, that way).  In small: at 2,562 vertices with gtol
+    sphere ran 27 iterations, 2 upkeeps, that way, 19 without).  In small: at 2,562 vertices with gtol
     1e-11 (floor about 1.8e-10) the run ends at iteration 15 with no upkeep (27 and 2 upkeeps when
     the upkeep came first)."""
     t = make_template("icosahedron", n_vertices=2562)
