@@ -138,8 +138,13 @@ def test_coarse_to_fine_run_is_the_direct_runs_minimum_in_fewer_fine_iterations(
     part = RunConfig(**_cfg(tmp_path, out=str(tmp_path / "p"), vertices=2562, start_vertices=642))
     _, s_part = run_relaxation(part, stop_after=max(res.nit // 2, 1), handle_signals=False)
     assert s_part["status"] == "interrupted"
-    resumed, _ = run_relaxation(part, resume=True, handle_signals=False)
+    resumed, s_resumed = run_relaxation(part, resume=True, handle_signals=False)
     assert np.array_equal(resumed.x, res.x) and resumed.nit == res.nit
+    # the resumed summary still knows its coarse levels and its fine start
+    assert s_resumed["vertices"] == summ["vertices"]
+    assert s_resumed["source"]["coarse_to_fine"] == s_part["source"]["coarse_to_fine"]
+    assert [lv["iterations"] for lv in s_resumed["source"]["coarse_to_fine"]["levels"]] == \
+        [lv["iterations"] for lv in levels]
 
 
 def test_bad_meshes_and_defects(tmp_path):

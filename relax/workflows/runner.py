@@ -168,7 +168,7 @@ class RunConfig:
         files (``max_iter, tol, upkeep, certify, escape, eigenvalues``) still work, any other relax
         option at the top level gets a one-line error naming ``[relax]``; a config.json of either
         layout is accepted."""
-        d = {k: v for k, v in d.items() if k not in ("fingerprint", "provenance", "format")}
+        d = {k: v for k, v in d.items() if k not in ("fingerprint", "provenance", "format", "coarse_to_fine")}
         gone = sorted(set(d) & {"ftol", "segment"})
         if gone:
             raise ConfigError(f"unknown configuration keys: {gone} ({', '.join(gone)}: removed in 0.2 — the "
@@ -231,7 +231,7 @@ def _coarse_levels(prep: Prepared, config: RunConfig) -> Prepared:
         log.info("coarse level %d vertices: %s, %d iterations, E = %.10g, force density %.3g (%.1f s)",
                  lv["vertices"], lv["status"], lv["iterations"], lv["E"], lv["gnorm"], lv["seconds"])
     meta = dict(prep.meta, coarse_to_fine={"levels": cs.levels, "seconds": time.perf_counter() - t,
-                                           "stopped": cs.stopped})
+                                           "stopped": cs.stopped, "fine_vertices": int(len(cs.vertices))})
     return replace(prep, vertices=cs.vertices, faces=cs.faces, defect_vertices=cs.defect_vertices, meta=meta,
                    coarse=cs)
 
@@ -293,6 +293,8 @@ def prepare_run(config: RunConfig, resume=False) -> Prepared:
                 raise ConfigError(
                     f"the checkpoint in {out} is from a different mesh or parameters "
                     f"(fingerprint {saved.get('fingerprint')} != {fp}); refusing to resume")
+            if saved.get("coarse_to_fine"):       # the coarse levels ran before the interruption
+                meta["coarse_to_fine"] = saved["coarse_to_fine"]
     else:
         if ck.exists() or (out / "summary.json").exists() or cfg_path.exists():
             raise ConfigError(f"{out} already holds a run; use resume to continue it or choose another folder")
@@ -336,7 +338,8 @@ def _summary(prep: Prepared, res, extra=None):
         "work": res.work,
         "descriptors": {"initial": res.initial["descriptors"], "final": res.final["descriptors"]},
         "family": {"initial": res.initial["family"], "final": res.final["family"]},
-        "vertices": {"initial": int(len(prep.vertices)), "final": int(len(res.x))},
+        "vertices": {"initial": int(prep.meta.get("coarse_to_fine", {}).get("fine_vertices", len(prep.vertices))),
+                     "final": int(len(res.x))},
         "z_wall": res.final["z_top"],
     }
     if extra:
@@ -400,7 +403,9 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             # folder free for a new start; the fine level is the run (checkpoints, snapshots, resume)
             prep = _coarse_levels(prep, config)
         write_json(out / "config.json", {"format": 2, **config.as_dict(), "fingerprint": prep.fingerprint,
-                                         "provenance": provenance()})
+                                         "provenance": provenance(),
+                                         **({"coarse_to_fine": prep.meta["coarse_to_fine"]}
+                                            if "coarse_to_fine" in prep.meta else {})})
 
     from ..viz.fields import surface_fields
     from ..stress.poisson import solve_stress
