@@ -8,13 +8,14 @@ Two routes, checked against each other in the tests:
   O(ε²) and general; it costs two gradient evaluations.
 - :func:`assemble_geometric_hessian` — the sparse Hessian of the *local*
   Lagrangian ``E_W − r E_H + Γ r² E_C + Π r⁴ E_G − p V`` (p the pressure,
-  the volume multiplier), assembled column by column by (forward) differences
+  the volume multiplier), assembled column by column by differences
   of the fused gradient kernel with a distance-4 colouring of the vertex
   graph: the gradient at a vertex depends on its 2-ring only, so columns whose
   vertices are more than four edges apart never share a row and can be
   perturbed together.  About 35 colours on these meshes, whatever their size:
-  36 kernel calls (forward differences, one per colour and one at the point)
-  give the whole matrix.  At a stationary point, restricted
+  about 70 kernel calls (central differences, two per colour: the certificate's
+  choice, since forward ones' rounding grows with the largest eigenvalue) or 36
+  (forward, one per colour and one at the point) give the whole matrix.  At a stationary point, restricted
   to the constraint space S (:mod:`relax.optimize.metric`), it *is* the
   Hessian of the volume-constrained energy (the Hessian of the exact-volume
   objective there equals the Lagrangian Hessian on the constraint's tangent
