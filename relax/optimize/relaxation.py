@@ -357,6 +357,17 @@ class Relaxation:
         return (float(np.max(np.abs(self.lstate.x))) > 1e-3 * self.edge0
                 and self.normal_tilt() > self.opt.certify_tilt)
 
+    def _at_floor(self, fd, unmeasured):
+        """Whether the force density ``fd`` of a Newton stall is at its rounding floor: within ``unmeasured``
+        (no measurement), or within FLOOR_FACTOR of the floor measured here (:meth:`_floor_at`) and below
+        FLOOR_CAP x gtol.  If so the point is taken as stationary (``ctl.floor``) and certified."""
+        cap = FLOOR_CAP * self.opt.gtol
+        floor = self._floor_at(fd) if unmeasured < fd <= cap else 0.0
+        if fd <= max(unmeasured, min(FLOOR_FACTOR * floor, cap)):
+            self.ctl.floor, self.ctl.measured_floor = fd, floor or None
+            return True
+        return False
+
     def _floor_at(self, fd):
         """:meth:`force_floor` at the current point, measured once per stall (iteration and force density)."""
         key = (self.ctl.nit, float(fd))
@@ -832,23 +843,13 @@ class Relaxation:
         self.work.newton_rejected += 1
         ctl.newton_failures += 1
         ctl.radius *= 0.25
-        if ctl.newton_failures == FLOOR_PROBE and o.gtol < fd <= FLOOR_CAP * o.gtol:
-            # a few rejections in a row near gtol: is the force density rounding?  (a rejected step
-            # moves nothing, so the measurement holds for the rest of this stall)
-            floor = self._floor_at(fd)
-            if fd <= min(FLOOR_FACTOR * floor, FLOOR_CAP * o.gtol):
-                self.ctl.floor, self.ctl.measured_floor = fd, floor
-                return None
+        # a few rejections in a row: is the force density rounding?  (a rejected step moves nothing, so one
+        # measurement serves the stall); after more, also within gtol_floor x gtol unmeasured.  This comes
+        # before any stall upkeep: an upkeep at the floor would only move the point off it
+        if (ctl.newton_failures == FLOOR_PROBE and self._at_floor(fd, o.gtol)) or \
+                (ctl.newton_failures > 8 and self._at_floor(fd, o.gtol_floor * o.gtol)):
+            return None
         if ctl.newton_failures > 8:
-            # first the rounding floor: a point whose force density is rounding is stationary, whatever
-            # the mesh; an upkeep there would only move it off (and cost a reconvergence)
-            floor = self._floor_at(fd) if o.gtol_floor * o.gtol < fd <= FLOOR_CAP * o.gtol else 0.0
-            if fd <= max(o.gtol_floor * o.gtol, min(FLOOR_FACTOR * floor, FLOOR_CAP * o.gtol)):
-                # the force density is at its rounding floor (within gtol_floor x gtol, or within
-                # FLOOR_FACTOR of the floor measured at this state): certify here
-                self.ctl.floor = fd
-                self.ctl.measured_floor = floor or None
-                return None
             ev = self.kink_upkeep()
             if ev is not None:
                 return ev
