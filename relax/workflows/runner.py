@@ -44,6 +44,7 @@ from ..energy.total import Parameters
 from ..io.checkpoint import CheckpointError, load_latest_checkpoint, previous_path, save_checkpoint
 from ..io.meshio_io import atomic_write_text, to_json, write_json, write_vtu
 from ..optimize.minimize import RelaxOptions, relax_droplet
+from .evolver import refined_vertex_count
 from ..options import (REQUIRED, OptionError, from_mapping, from_sections, option, read_config, split_sections,
                        to_mapping, validate)
 from ..options.provenance import provenance
@@ -132,13 +133,11 @@ class RunConfig:
         if self.start_vertices:
             if self.shape is None:
                 raise ConfigError("start_vertices (coarse to fine) goes with shape (a template), not with mesh")
-            counts = [4 * self.start_vertices - 6]
-            while counts[-1] < self.vertices or len(counts) < 3:
-                counts.append(4 * counts[-1] - 6)
-            if self.vertices not in counts:
+            if _subdivisions(self.start_vertices, self.vertices) is None:
+                counts = [refined_vertex_count(self.start_vertices, k) for k in (1, 2, 3)]
                 raise ConfigError(f"vertices {self.vertices} is not a subdivision of start_vertices "
                                   f"{self.start_vertices}: 1 -> 4 subdivisions give "
-                                  f"{', '.join(str(c) for c in counts[:3])}, ...")
+                                  f"{', '.join(str(c) for c in counts)}, ...")
         if isinstance(self.relax, dict):
             object.__setattr__(self, "relax", _relax_options(self.relax))
         elif not isinstance(self.relax, RelaxOptions):
@@ -217,16 +216,21 @@ class Prepared:
     coarse: object = None       # CoarseStart of a coarse-to-fine run
 
 
+def _subdivisions(start, target):
+    """How many 1 -> 4 subdivisions take ``start`` vertices to ``target`` (>= 1), or None if none do."""
+    k = 1
+    while refined_vertex_count(start, k) < target:
+        k += 1
+    return k if refined_vertex_count(start, k) == target else None
+
+
 def _coarse_levels(prep: Prepared, config: RunConfig) -> Prepared:
     """The coarse levels of a coarse-to-fine run: ``prep`` with the fine level's start mesh."""
     from ..optimize import coarse_to_fine
 
-    k, n = 0, config.start_vertices
-    while n < config.vertices:
-        k, n = k + 1, 4 * n - 6
     t = time.perf_counter()
     cs = coarse_to_fine(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
-                        config.options(), levels=k)
+                        config.options(), levels=_subdivisions(config.start_vertices, config.vertices))
     for lv in cs.levels:
         log.info("coarse level %d vertices: %s, %d iterations, E = %.10g, force density %.3g (%.1f s)",
                  lv["vertices"], lv["status"], lv["iterations"], lv["E"], lv["gnorm"], lv["seconds"])
