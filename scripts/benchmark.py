@@ -405,9 +405,20 @@ def _env():
 
 
 def _wall(argv, env=None):
-    t0 = time.perf_counter()
-    p = subprocess.run(argv, env=env or _env(), capture_output=True, text=True)
-    dt = time.perf_counter() - t0
+    """Run ``argv`` to its end: ``(wall seconds, CompletedProcess)``, the latter with ``peak_MB``, the
+    process's own peak resident memory (``ru_maxrss`` from ``os.wait4``: the scripts end by ``os._exit``,
+    so nothing inside them can report it at exit).  A failing process raises with its stderr."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(argv, env=env or _env(), stdout=out, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+        dt = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        p = subprocess.CompletedProcess(argv, proc.returncode, out.read().decode(errors="replace"),
+                                        err.read().decode(errors="replace"))
+    p.peak_MB = usage.ru_maxrss / 1024.0
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(map(str, argv))} failed ({p.returncode}):\n{p.stderr[-2000:]}")
     return dt, p
@@ -799,21 +810,6 @@ def case_metric_backends(repeat):
                       f"difference {r['rel_diff_E']:.1e}, lambda_min {r['rel_diff_lambda_min']:.1e}"]}
 
 
-def _run_measured(argv):
-    """Run ``argv`` to its end: (wall seconds, peak resident memory of that process in MB, stderr).
-
-    The peak is the child's own ``ru_maxrss`` from ``os.wait4`` (the scripts end by ``os._exit``, so a
-    wrapper that prints it at exit would never run)."""
-    with tempfile.TemporaryFile() as err:
-        t = time.perf_counter()
-        p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, env=_env())
-        _, status, usage = os.wait4(p.pid, 0)
-        wall = time.perf_counter() - t
-        p.returncode = os.waitstatus_to_exitcode(status)
-        err.seek(0)
-        return wall, usage.ru_maxrss / 1024.0, err.read().decode(errors="replace")
-
-
 def _scaling_run(out, n, upsilon, render=False, start=0):
     """One relax_shape.py process (icosahedron -> sphere, r 0.5, Gamma 3): wall time, peak RSS, summary.
     ``start``: coarse to fine from that template (``--start-vertices``)."""
@@ -821,10 +817,8 @@ def _scaling_run(out, n, upsilon, render=False, start=0):
     argv = [sys.executable, str(script), "--shape", "icosahedron", "--vertices", str(n), "--r", "0.5", "--gamma", "3",
             "--upsilon", str(upsilon), "--out", str(out), "--quiet"] + ([] if render else ["--no-render"]) \
         + (["--start-vertices", str(start)] if start else [])
-    wall, rss, err = _run_measured(argv)
-    if not (out / "summary.json").exists():
-        raise RuntimeError(f"relax_shape.py wrote no summary in {out}:\n{err[-2000:]}")
-    return wall, rss, json.loads((out / "summary.json").read_text())
+    wall, p = _wall(argv)
+    return wall, p.peak_MB, json.loads((out / "summary.json").read_text())
 
 
 def case_scaling(repeat):
