@@ -435,3 +435,53 @@ def test_restore_volume_exact_and_on_wall():
         assert abs(signed_volume(w2, f) / 3.0 - 1) < 1e-14
         if wall is not None:
             assert c[2] == wall and w2[:, 2].max() == pytest.approx(wall, abs=1e-15)
+
+
+def _crowded_sphere(level=3, s=0.02, rho=1.2):
+    """An icosphere whose vertices near vertex 0 are pulled towards it along the sphere (a radial map with
+    gain ``s + (1 - s) (d / rho)^3``, the identity beyond ``rho``): a crowd like the one normal motion leaves at
+    a contracting rim, on a surface whose |H| is 1 everywhere."""
+    v, f = icosphere(level)
+    c = v[0]
+    t = np.clip(np.linalg.norm(v - c, axis=1) / rho, 0.0, 1.0)
+    w = c + (v - c) * (s + (1.0 - s) * t ** 3)[:, None]
+    return w / np.linalg.norm(w, axis=1)[:, None], f
+
+
+def test_collapse_crowded_removes_the_crowd_and_nothing_else():
+    """The crowded icosphere (642 v; 95 edges below 0.02 R, the shortest 0.003 R, where 0.19 R is allowed):
+    the crowd is collapsed, onto the protected centre where it touches it; vertices beyond the crowd keep their
+    positions; the mesh stays closed and manifold, no new edge exceeds the allowance, the volume moves by
+    less than 1 %."""
+    v, f = _crowded_sphere()
+    allow = np.full(len(v), np.mean(rf.resolution_metric(*icosphere(3)).lengths))
+    edges = unique_edges(f)[0]
+    L = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+    crowded = L < 0.125 * allow[0]
+    assert crowded.sum() == 95
+    v2, f2, o2n, nc, nf = rf.collapse_crowded(v, f, [0], allowance=allow, factor=0.125)
+    assert nc > 20 and len(v2) == len(v) - nc
+    assert_valid(v2, f2)
+    e2 = unique_edges(f2)[0]
+    L2 = np.linalg.norm(v2[e2[:, 0]] - v2[e2[:, 1]], axis=1)
+    assert L2.min() >= 0.125 * allow[0] * 0.5           # within the grouping's factor of 2
+    assert L2.max() <= max(L.max(), allow[0]) + 1e-12
+    assert o2n[0] >= 0 and np.array_equal(v2[o2n[0]], v[0])
+    far = np.linalg.norm(v - v[0], axis=1) > 1.2
+    assert np.all(o2n[far] >= 0) and np.array_equal(v2[o2n[far]], v[far])
+    assert abs(signed_volume(v2, f2) / signed_volume(v, f) - 1) < 0.01
+
+
+def test_collapse_crowded_leaves_a_mesh_that_is_not_crowded_alone():
+    v, f = icosphere(3)
+    v2, f2, o2n, nc, nf = rf.collapse_crowded(v, f, None, allowance=np.full(len(v), 0.2))
+    assert nc == 0 and nf == 0 and np.array_equal(v2, v) and np.array_equal(f2, f)
+    assert np.array_equal(o2n, np.arange(len(v)))
+
+
+@pytest.mark.parametrize("kwargs, match", [({"allowance": np.ones(3)}, "one value per vertex"),
+                                           ({"allowance": np.ones(642), "factor": 0.5}, "factor")])
+def test_collapse_crowded_bad_input(kwargs, match):
+    v, f = icosphere(3)
+    with pytest.raises(ValueError, match=match):
+        rf.collapse_crowded(v, f, None, **kwargs)

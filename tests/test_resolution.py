@@ -141,3 +141,68 @@ def test_the_budget_message_says_what_is_unresolved():
     assert _unresolved(0.385, 0.5, False) == "defect cores unresolved (H_edge 0.385 <= 0.5)"
     assert _unresolved(0.61, 0.5, True) == "H_edge 0.61 > 0.5"
     assert _unresolved(0.61, 0.5, False) == "H_edge 0.61 > 0.5, defect cores unresolved"
+
+
+def test_only_upkeeps_that_bring_no_progress_count_against_the_budget():
+    """``max_upkeeps`` bounds the upkeeps after which the relaxation did not get below the energy at which the
+    mesh gave way: energies at the upkeeps 10, 8, 8.5, 8.5 and now 7 -> two (8 -> 8.5 and 8.5 -> 8.5)."""
+    v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
+    run = Relaxation(d, Parameters(0.5, 3.0, 0.0, 0.0), RelaxOptions())
+    run.start(v, f, dv)
+    assert run.unproductive_upkeeps() == 0
+    run.upkeeps = [{"energy_before": e, "energy_after": e + 1.0} for e in (10.0, 8.0, 8.5, 8.5)]
+    run.lstate.f = 7.0
+    assert run.unproductive_upkeeps() == 2
+    run.lstate.f = 8.5
+    assert run.unproductive_upkeeps() == 3
+
+
+def test_an_upkeep_collapses_a_crowd_of_vertices_and_keeps_defects_and_volume():
+    """The 642-v sphere template with its vertices pulled towards a disclination (edges of 0.003 R where
+    0.16 R resolves the sphere, the crowd normal motion leaves at a contracting rim): an upkeep collapses the
+    crowd first (every defect vertex kept in place), to no edge below 1/16 of the allowance; the volume is exact,
+    and the relaxation goes on to the sphere's minimum within 1 % of 3 pi."""
+    v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
+    c = v[dv[0]]
+    t = np.clip(np.linalg.norm(v - c, axis=1) / 1.2, 0.0, 1.0)
+    w = c + (v - c) * (0.02 + 0.98 * t ** 3)[:, None]
+    w /= np.linalg.norm(w, axis=1)[:, None]
+    p = Parameters(0.5, 3.0, 0.0, 0.0)
+    run = Relaxation(d, p, RelaxOptions())
+    run.start(w, f, dv)
+    P = run.physical()
+    a0 = run.allowance(P, run.faces, run.dv)
+    V, F, DV, nc = run._uncrowd(P, run.faces, run.dv)
+    assert nc > 20 and np.array_equal(V[DV], P[run.dv])      # the collapse keeps every defect vertex in place
+    ev = run.mesh_upkeep(P, 5.0, 0)
+    assert ev.kind == "upkeep" and run.upkeeps[-1]["crowded"] > 20
+    Q = run.physical()
+    E = np.array(sorted({tuple(sorted(e)) for tri in run.faces for e in ((tri[0], tri[1]), (tri[1], tri[2]),
+                                                                            (tri[2], tri[0]))}))
+    L = np.linalg.norm(Q[E[:, 0]] - Q[E[:, 1]], axis=1)
+    a = run.allowance(Q, run.faces, run.dv)
+    assert np.min(L / np.minimum(a[E[:, 0]], a[E[:, 1]])) >= 0.125 / 2
+    assert len(Q) == len(P) - nc and run.upkeeps[-1]["crowded"] == nc
+    assert len(np.unique(run.dv)) == len(dv)
+    assert abs(geo.enclosed_volume(Q, run.faces) / geo.enclosed_volume(w, f) - 1) < 1e-12
+    Mesh(Q, run.faces)
+    assert a0.min() == pytest.approx(min(0.5, run.edge_start))
+    res = relax_droplet(Q, run.faces, d, run.dv, p)
+    assert res.status == "minimum" and abs(res.fun / (3 * np.pi) - 1) < 0.01
+
+
+@pytest.mark.slow
+def test_the_paper_point_platelet_follows_its_contraction_to_a_minimum():
+    """The platelet at the paper's point (r 10, Γ 0.33, Υ 4) contracts in-plane into a six-armed star: its rim
+    moves inward by about 1 R, far more than its radius of curvature, and normal motion crowds the corners'
+    vertices (1e-4 R edges).  With the crowds collapsed at each upkeep and only unproductive upkeeps counted,
+    the run reaches a certified minimum of class other on a resolved mesh, after more than 20 upkeeps
+    (it ended under_resolved after 20 before); its energy lies below the relaxed sphere's (-61.8)."""
+    from relax.workflows.sweep import sweep_relax_defaults
+
+    v, f, d, dv = make_template("platelet", n_vertices=642).arrays()
+    res = relax_droplet(v, f, d, dv, Parameters(10.0, 0.33, 4.0, 0.0), sweep_relax_defaults())
+    assert res.status == "minimum", res.message
+    assert res.final["family"] == "other" and res.resolution["H_edge"] <= 0.5
+    assert res.upkeep["count"] > 20 and res.upkeep["unproductive"] < 20 and res.upkeep["crowded"] > 100
+    assert res.fun < -61.8 and res.stability["lambda_min"] > 0

@@ -63,6 +63,7 @@ from .remesh import collapse_short_edges, flip_edges, tangential_smoothing
 
 __all__ = [
     "Resolution",
+    "collapse_crowded",
     "RefineResult",
     "resolution_metric",
     "smooth_midpoints",
@@ -639,6 +640,82 @@ def coarsen_flat(vertices, faces, protected=None, *, below, max_edge=None, min_a
         ring[j[around[i]]] = True
         removable &= ~ring
     return identity
+
+
+def collapse_crowded(vertices, faces, protected=None, *, allowance, factor=0.125, wall_z=None, wall_tol=1e-9):
+    """Collapse edges far shorter than the resolution needs: vertices crowded together.
+
+    Normal-only motion focuses the vertices of a strongly curved region that moves inward (a rim that
+    contracts by more than its radius of curvature): they crowd together, hundreds within a fraction of
+    the edge the shape needs there.  An edge is *crowded* when it is shorter than ``factor`` times the
+    shorter of its ends' ``allowance`` (the longest edge the resolution allows there).  The crowded
+    edges are collapsed in groups of similar allowance (factors of 2, finest first): in a group with
+    smallest allowance ``a``, edges shorter than ``factor * a`` whose ends are both crowded are
+    collapsed (:func:`relax.mesh.remesh.collapse_short_edges`; every other vertex is kept, in place),
+    never creating an edge longer than ``a / 2``.  Delaunay flips follow.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    protected : (k,) int64, optional
+        Never removed and never moved.
+    allowance : (n,) float64
+        Longest edge allowed at each vertex (R; ``inf`` where nothing limits it).
+    factor : float
+        An edge below ``factor x allowance`` is crowded (0 < factor < 0.5).
+    wall_z, wall_tol : float, optional
+        Wall vertices are kept in place when collapsed with an off-wall vertex.
+
+    Returns
+    -------
+    vertices : (n', 3) float64
+    faces : (m', 3) int64
+    old_to_new : (n,) int64
+        -1 for removed vertices; survivors keep their relative order.
+    n_collapsed : int
+    n_flipped : int
+    """
+    V, F = _arrays(vertices, faces)
+    n = len(V)
+    a = np.asarray(allowance, dtype=np.float64)
+    if a.shape != (n,):
+        raise ValueError(f"allowance must have one value per vertex ({n}), got shape {a.shape}")
+    if not 0.0 < factor < 0.5:
+        raise ValueError(f"factor must lie in (0, 0.5), got {factor}")
+    prot = _protected(protected, n)
+    o2n = np.arange(n, dtype=np.int64)
+    total = flips = 0
+    for _ in range(8):      # groups of allowance, finest first; a few rounds as collapses uncover more
+        edges = _edges(F, len(V))[0]
+        L = _edge_lengths(V, edges)
+        ae = np.minimum(a[edges[:, 0]], a[edges[:, 1]])
+        crowded = np.isfinite(ae) & (L < factor * ae)
+        if not crowded.any():
+            break
+        lo = float(ae[crowded].min())
+        group = crowded & (ae < 2.0 * lo)
+        removable = np.zeros(len(V), bool)
+        removable[edges[group].ravel()] = True
+        removable[prot] = False
+        keep = np.flatnonzero(~removable)
+        V1, F1, m, nc = collapse_short_edges(V, F, factor * lo, protected=keep, max_length=0.5 * lo,
+                                             smooth=True, wall_z=wall_z, wall_tol=wall_tol)
+        if nc == 0:
+            a = a.copy()
+            a[removable] = np.inf     # nothing collapses in this group: leave it
+            continue
+        alive = m >= 0
+        a2 = np.empty(int(alive.sum()))
+        a2[m[alive]] = a[alive]
+        a = a2
+        prot = m[prot]
+        o2n = np.where(o2n >= 0, m[np.maximum(o2n, 0)], -1)
+        V, F = V1, F1
+        total += int(nc)
+    if total:
+        F, flips = flip_edges(V, F)
+    return V, F, o2n, int(total), int(flips)
 
 
 # ----------------------------------------------------------------------------

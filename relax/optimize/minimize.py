@@ -305,7 +305,9 @@ def _result(run, status, message, seconds):
                    stress=run.obj.stress_at(P))
     upk = {"count": len(run.upkeeps), "energy_change": float(sum(r["energy_change"] for r in run.upkeeps)),
            "flips": sum(r["flips"] for r in run.upkeeps), "splits": sum(r["splits"] for r in run.upkeeps),
-           "collapses": sum(r["collapses"] for r in run.upkeeps), "records": list(run.upkeeps)}
+           "collapses": sum(r["collapses"] for r in run.upkeeps),
+           "crowded": sum(r.get("crowded", 0) for r in run.upkeeps), "unproductive": run.unproductive_upkeeps(),
+           "records": list(run.upkeeps)}
     modes = run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None
     warm = WarmStart(faces=run.faces, defect_vertices=run.dv, defects=run.defects, stress_solver=run.obj.stress_solver,
                      metric_order=run._order, colouring=run._colouring,

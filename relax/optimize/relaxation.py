@@ -88,6 +88,9 @@ FLOOR_SHIFT = (0.25, -0.15, 0.0)
 REGRADE_BELOW = 0.25
 REGRADE_FRACTION = 0.25
 MAX_REGRADES = 2
+#: an edge shorter than this fraction of the longest the resolution allows at its ends is crowded: with refinement
+#: on, an upkeep collapses it first (:func:`relax.mesh.refine.collapse_crowded`)
+CROWDED = 0.125
 #: tangential smoothing passes after a refinement (:meth:`Relaxation._settle`)
 SETTLE_PASSES = 1
 #: a refinement whose new mesh has a larger H_edge than this multiple of the old one's is refused
@@ -689,10 +692,19 @@ class Relaxation:
                 return Event("mesh_failed", f"degenerate or folded triangles (min angle {amin:.2f} deg, {folds} "
                                             f"folds), upkeep off")
             return None
-        if len(self.upkeeps) >= o.max_upkeeps:
-            return Event("mesh_failed", f"the mesh needed more than {o.max_upkeeps} upkeeps (min angle {amin:.2f} "
-                                        f"deg, {folds} folds): it cannot follow the shape")
+        if self.unproductive_upkeeps() >= o.max_upkeeps:
+            return Event("mesh_failed", f"the mesh needed more than {o.max_upkeeps} upkeeps that brought no progress "
+                                        f"({len(self.upkeeps)} in all; min angle {amin:.2f} deg, {folds} folds): it "
+                                        f"cannot follow the shape")
         return self.mesh_upkeep(P, amin, folds)
+
+    def unproductive_upkeeps(self):
+        """How many upkeeps brought no progress: the energy at the next upkeep (for the last one, now) is not
+        below the energy at which this one was needed (by more than 10 x the rounding noise), i.e. the relaxation
+        did not get past the point where the mesh gave way.  ``max_upkeeps`` bounds these."""
+        noise = self.noise()
+        at = [rec["energy_before"] for rec in self.upkeeps]
+        return sum(not (b < a - 10.0 * noise) for a, b in zip(at, at[1:] + [float(self.lstate.f)]))
 
     def check_shape(self):
         """Class, resolution, runaway and mesh health (a refinement or an upkeep may run): the event, or None.
@@ -721,7 +733,7 @@ class Relaxation:
         None.  At most ``stall_upkeeps`` of them."""
         o = self.opt
         if not o.upkeep or sum(r.get("reason") in ("kink", "stall") for r in self.upkeeps) >= o.stall_upkeeps \
-                or len(self.upkeeps) >= o.max_upkeeps:
+                or self.unproductive_upkeeps() >= o.max_upkeeps:
             return None
         P = self.physical()
         if P is None:
@@ -736,19 +748,46 @@ class Relaxation:
             self.ctl.newton_failures = 0
         return ev
 
+    def allowance(self, P, faces, dv):
+        """``(n,) float64``: the longest edge the resolution allows at each vertex (R): ``target / |H|``, the
+        defect cores' size field, at most the start's mean edge."""
+        H = np.abs(geo.mean_curvature(P, faces))
+        a = np.minimum(self.opt.target / np.maximum(H, 1e-300), self.edge_start)
+        field = self._size_field()
+        if field is not None and dv is not None:
+            a = np.minimum(a, field(P, dv))
+        return a
+
+    def _uncrowd(self, P, faces, dv):
+        """The crowded edges collapsed (:func:`relax.mesh.refine.collapse_crowded`, defects kept):
+        ``(P, faces, dv, collapses)``.  Normal motion crowds the vertices of a curved region that moves
+        inward by more than its radius (the rim of a contracting platelet: hundreds of vertices within
+        0.01 R of a corner, edges of 1e-4 R where 0.03 R resolves it); such a mesh stalls Newton."""
+        from ..mesh.refine import collapse_crowded
+
+        prot = dv if dv is not None else np.zeros(0, np.int64)
+        V, F, o2n, nc, _ = collapse_crowded(P, faces, prot, allowance=self.allowance(P, faces, dv), factor=CROWDED,
+                                            wall_z=self.z_wall if self.obj.wall else None)
+        if nc == 0:
+            return P, faces, dv, 0
+        return V, F, (None if dv is None else o2n[dv]), nc
+
     def mesh_upkeep(self, P, amin, folds, reason="angles"):
-        """Flips, splits, collapses and smoothing (a new segment): an ``upkeep`` or ``mesh_failed`` event."""
+        """Flips, splits, collapses and smoothing (a new segment): an ``upkeep`` or ``mesh_failed`` event.
+        With refinement on, the crowded edges are collapsed first (:meth:`_uncrowd`)."""
         from ..mesh.remesh import upkeep as mesh_upkeep
 
         o = self.opt
         e_before = float(self.lstate.f)
+        faces, dv, crowded = self.faces, self.dv, 0
         if o.refine:
             # the mesh's sizes are the refinement's business (it may be graded): upkeep flips, smooths
             # and collapses only edges far shorter than the shortest the mesh had
             length, factors = self.edge_floor, {"min_factor": 0.3, "max_factor": 1e9, "weighting": "uniform"}
+            P, faces, dv, crowded = self._uncrowd(P, faces, dv)
         else:
             length, factors = self.edge0, {}
-        res = mesh_upkeep(P, self.faces, self.dv if self.dv is not None else np.zeros(0, np.int64), length,
+        res = mesh_upkeep(P, faces, dv if dv is not None else np.zeros(0, np.int64), length,
                           smoothing_iterations=o.smoothing_iterations,
                           wall_z=self.z_wall if self.obj.wall else None, **factors)
         base, faces_new = res.vertices, res.faces
@@ -760,6 +799,8 @@ class Relaxation:
         self.faces = np.ascontiguousarray(faces_new, dtype=np.int64)
         if self.dv is not None:
             self.dv = np.asarray(res.protected, np.int64)
+        if crowded:
+            self._set_mesh_scales(base, self.faces)     # the short end of the sizes was the crowd's
         self._build(base)
         self._fresh_point()
         self.work.segments += 1
@@ -768,10 +809,11 @@ class Relaxation:
         rec = {"iteration": self.ctl.nit, "energy_before": e_before, "energy_after": float(self.lstate.f),
                "energy_change": float(self.lstate.f) - e_before, "min_angle_before": amin, "folds_before": folds,
                "min_angle_after": amin2, "flips": int(res.n_flipped), "splits": int(res.n_split),
-               "collapses": int(res.n_collapsed), "vertices": int(len(base)), "reason": reason}
+               "collapses": int(res.n_collapsed), "crowded": int(crowded), "vertices": int(len(base)),
+               "reason": reason}
         self.upkeeps.append(rec)
-        log.info("mesh upkeep at iteration %d: min angle %.1f -> %.1f deg, E %.10g -> %.10g", self.ctl.nit, amin,
-                 amin2, e_before, self.lstate.f)
+        log.info("mesh upkeep at iteration %d: min angle %.1f -> %.1f deg, E %.10g -> %.10g%s", self.ctl.nit, amin,
+                 amin2, e_before, self.lstate.f, f" ({crowded} crowded edges collapsed)" if crowded else "")
         return Event("upkeep", f"{reason}: min angle {amin:.1f} -> {amin2:.1f} deg")
 
     # -- steps ---------------------------------------------------------------
