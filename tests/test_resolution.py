@@ -143,18 +143,22 @@ def test_the_budget_message_says_what_is_unresolved():
     assert _unresolved(0.61, 0.5, False) == "H_edge 0.61 > 0.5, defect cores unresolved"
 
 
-def test_only_upkeeps_that_bring_no_progress_count_against_the_budget():
-    """``max_upkeeps`` bounds the upkeeps after which the relaxation did not get below the energy at which the
-    mesh gave way: energies at the upkeeps 10, 8, 8.5, 8.5 and now 7 -> two (8 -> 8.5 and 8.5 -> 8.5)."""
+def test_only_mesh_events_that_bring_no_progress_count_against_the_budget():
+    """``max_upkeeps`` bounds the mesh events (upkeeps, refinements during the run) after which the relaxation
+    did not get below the energy at which the mesh gave way: energies at the events 10, 8, 8.5 (a refinement),
+    8.5 and now 7 -> two (8 -> 8.5 and 8.5 -> 8.5); now 8.5 -> three.  The start's refinement (no energy)
+    does not count."""
     v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
     run = Relaxation(d, Parameters(0.5, 3.0, 0.0, 0.0), RelaxOptions())
     run.start(v, f, dv)
-    assert run.unproductive_upkeeps() == 0
-    run.upkeeps = [{"energy_before": e, "energy_after": e + 1.0} for e in (10.0, 8.0, 8.5, 8.5)]
+    assert run.unproductive_mesh_events() == 0
+    up = lambda it, seg, e: {"iteration": it, "segment": seg, "energy_before": e, "energy_after": e + 1.0}
+    run.upkeeps = [up(3, 1, 10.0), up(9, 2, 8.0), up(9, 4, 8.5)]
+    run.refinements = [{"iteration": 0, "reason": "start", "energy_before": None}, up(9, 3, 8.5)]
     run.lstate.f = 7.0
-    assert run.unproductive_upkeeps() == 2
+    assert run.unproductive_mesh_events() == 2
     run.lstate.f = 8.5
-    assert run.unproductive_upkeeps() == 3
+    assert run.unproductive_mesh_events() == 3
 
 
 def test_an_upkeep_collapses_a_crowd_of_vertices_and_keeps_defects_and_volume():
@@ -195,7 +199,7 @@ def test_an_upkeep_collapses_a_crowd_of_vertices_and_keeps_defects_and_volume():
 def test_the_paper_point_platelet_follows_its_contraction_to_a_minimum():
     """The platelet at the paper's point (r 10, Γ 0.33, Υ 4) contracts in-plane into a six-armed star: its rim
     moves inward by about 1 R, far more than its radius of curvature, and normal motion crowds the corners'
-    vertices (1e-4 R edges).  With the crowds collapsed at each upkeep and only unproductive upkeeps counted,
+    vertices (1e-4 R edges).  With the crowds collapsed at each upkeep and only unproductive ones counted,
     the run reaches a certified minimum of class other on a resolved mesh, after more than 20 upkeeps
     (it ended under_resolved after 20 before); its energy lies below the relaxed sphere's (-61.8)."""
     from relax.workflows.sweep import sweep_relax_defaults

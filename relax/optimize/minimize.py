@@ -50,9 +50,11 @@ one objective per mesh, whose energy only falls.  **Re-basing** (new base
 positions = the current shape, new normals, when ``max|u|`` exceeds
 ``rebase``, and before a certificate) moves no vertex and changes no energy.
 **Mesh upkeep** (:func:`relax.mesh.remesh.upkeep`) runs only when the
-smallest angle falls below ``upkeep_min_angle`` or a triangle folds; it
-changes the energy, and each upkeep's change is recorded.  No upkeep follows
-a certificate.
+smallest angle falls below ``upkeep_min_angle`` or a triangle folds (with
+refinement on, it first collapses the crowded edges,
+:func:`relax.mesh.refine.collapse_crowded`); it changes the energy, and each
+upkeep's change is recorded.  ``max_upkeeps`` bounds the upkeeps that bring
+no progress.  No upkeep follows a certificate.
 
 Force density: ``max_i |(Π_S^T ∂F/∂u)_i| / a`` over the vertices free to
 move, with ``a`` the initial mean vertex area (units κ/R³): the normal force
@@ -306,7 +308,7 @@ def _result(run, status, message, seconds):
     upk = {"count": len(run.upkeeps), "energy_change": float(sum(r["energy_change"] for r in run.upkeeps)),
            "flips": sum(r["flips"] for r in run.upkeeps), "splits": sum(r["splits"] for r in run.upkeeps),
            "collapses": sum(r["collapses"] for r in run.upkeeps),
-           "crowded": sum(r.get("crowded", 0) for r in run.upkeeps), "unproductive": run.unproductive_upkeeps(),
+           "crowded": sum(r.get("crowded", 0) for r in run.upkeeps), "unproductive": run.unproductive_mesh_events(),
            "records": list(run.upkeeps)}
     modes = run.modes if run.modes is not None and len(run.modes[0]) == len(P) else None
     warm = WarmStart(faces=run.faces, defect_vertices=run.dv, defects=run.defects, stress_solver=run.obj.stress_solver,

@@ -589,7 +589,8 @@ class Relaxation:
         self.work.refinements += 1
         self.ctl.phase = "lbfgs"
         self.ctl.radius = None
-        self.refinements.append({"iteration": self.ctl.nit, "reason": why, "vertices_before": int(len(P)),
+        self.refinements.append({"iteration": self.ctl.nit, "segment": self.work.segments, "reason": why,
+                                 "vertices_before": int(len(P)),
                                  "vertices_after": int(rr.n_vertices), "H_edge_before": float(h),
                                  "H_edge_after": float(h2), "splits": int(rr.n_split),
                                  "collapses": int(rr.n_collapsed), "energy_before": e_before,
@@ -692,18 +693,23 @@ class Relaxation:
                 return Event("mesh_failed", f"degenerate or folded triangles (min angle {amin:.2f} deg, {folds} "
                                             f"folds), upkeep off")
             return None
-        if self.unproductive_upkeeps() >= o.max_upkeeps:
-            return Event("mesh_failed", f"the mesh needed more than {o.max_upkeeps} upkeeps that brought no progress "
-                                        f"({len(self.upkeeps)} in all; min angle {amin:.2f} deg, {folds} folds): it "
-                                        f"cannot follow the shape")
+        if self.unproductive_mesh_events() >= o.max_upkeeps:
+            return Event("mesh_failed", f"the mesh needed more than {o.max_upkeeps} upkeeps or refinements that "
+                                        f"brought no progress ({len(self.upkeeps)} upkeeps, {len(self.refinements)} "
+                                        f"refinements in all; min angle {amin:.2f} deg, {folds} folds): it cannot "
+                                        f"follow the shape")
         return self.mesh_upkeep(P, amin, folds)
 
-    def unproductive_upkeeps(self):
-        """How many upkeeps brought no progress: the energy at the next upkeep (for the last one, now) is not
-        below the energy at which this one was needed (by more than 10 x the rounding noise), i.e. the relaxation
-        did not get past the point where the mesh gave way.  ``max_upkeeps`` bounds these."""
+    def unproductive_mesh_events(self):
+        """How many mesh events (upkeeps, and refinements during the run) brought no progress: the energy at
+        the next one (for the last one, now) is not below the energy at which this one was needed (by more than
+        10 x the rounding noise), i.e. the relaxation did not get past the point where the mesh gave way.
+        ``max_upkeeps`` bounds these: a shape that keeps its mesh busy while its energy goes nowhere, or up
+        (refinement revealing that a low energy was the mesh's), cannot be followed."""
+        events = sorted((r for r in self.upkeeps + self.refinements if r.get("energy_before") is not None),
+                        key=lambda r: (r["iteration"], r.get("segment", 0)))
         noise = self.noise()
-        at = [rec["energy_before"] for rec in self.upkeeps]
+        at = [r["energy_before"] for r in events]
         return sum(not (b < a - 10.0 * noise) for a, b in zip(at, at[1:] + [float(self.lstate.f)]))
 
     def check_shape(self):
@@ -733,7 +739,7 @@ class Relaxation:
         None.  At most ``stall_upkeeps`` of them."""
         o = self.opt
         if not o.upkeep or sum(r.get("reason") in ("kink", "stall") for r in self.upkeeps) >= o.stall_upkeeps \
-                or self.unproductive_upkeeps() >= o.max_upkeeps:
+                or self.unproductive_mesh_events() >= o.max_upkeeps:
             return None
         P = self.physical()
         if P is None:
@@ -806,7 +812,8 @@ class Relaxation:
         self.work.segments += 1
         self.ctl.phase = "lbfgs"
         self.ctl.radius = None
-        rec = {"iteration": self.ctl.nit, "energy_before": e_before, "energy_after": float(self.lstate.f),
+        rec = {"iteration": self.ctl.nit, "segment": self.work.segments, "energy_before": e_before,
+               "energy_after": float(self.lstate.f),
                "energy_change": float(self.lstate.f) - e_before, "min_angle_before": amin, "folds_before": folds,
                "min_angle_after": amin2, "flips": int(res.n_flipped), "splits": int(res.n_split),
                "collapses": int(res.n_collapsed), "crowded": int(crowded), "vertices": int(len(base)),

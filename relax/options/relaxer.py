@@ -86,11 +86,12 @@ class RelaxOptions:
     failure_min_angle : float
         Degrees; a mesh still below this after upkeep is a mesh failure.
     max_upkeeps : int
-        More upkeeps than this that bring no progress is a mesh failure (the mesh cannot keep up): an
-        upkeep counts when the energy at the next mesh failure (or at the end) is not below where the
-        upkeep left it.  Upkeeps after which the relaxation goes on descending do not count, however
-        many: a shape that travels far (the platelet at r 10, Γ 0.33, Υ 4 contracts into a six-armed
-        star) needs one every few iterations, each of which restores its triangles.
+        More mesh events (upkeeps, and refinements during the run) than this that bring no progress is
+        a mesh failure (the mesh cannot keep up): an event counts when the energy at the next one (or
+        now) is not below the energy at which it was needed.  Events after which the relaxation goes on
+        descending do not count, however many: a shape that travels far (the platelet at r 10, Γ 0.33,
+        Υ 4 contracts into a six-armed star) needs an upkeep every few iterations, each of which
+        restores its triangles.
     stall_upkeeps : int
         Upkeeps allowed when Newton stalls with a triangle at a right angle (the mixed Voronoi
         area, hence E, has a kink there, and a minimum of normal motion can sit on it); each moves
