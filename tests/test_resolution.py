@@ -56,16 +56,21 @@ def test_refinement_during_a_run_keeps_volume_defects_and_a_valid_mesh():
 
 
 def test_a_runaway_may_use_its_own_vertex_budget():
-    """The sphere at r 5, Γ 0.33, Υ 0 (642 v) runs away at about 3,500 vertices: with a budget of 3,300 it
-    ends under_resolved while running away; with runaway_vertices 6,000 the same run goes on to a resolved
+    """The sphere at r 5, Γ 0.33, Υ 0 (642 v) runs away at about 2,900 vertices: with a budget of 3,300 it
+    ends under_resolved while running away (a refinement to 2,983 vertices, past 0.9 of the budget, counts as
+    the budget spent); with runaway_vertices 6,000 the same run takes that refinement and goes on to a resolved
     runaway (the coarse level of a resolution study resolves its runaways with the whole budget)."""
     v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
     p = Parameters(5.0, 0.33, 0.0, 0.0)
     short = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3300))
     assert short.status == "under_resolved" and short.message.startswith("runaway") and len(short.x) <= 3300
+    assert "the budget of 3300 is spent" in short.message
     room = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3300, runaway_vertices=6000))
     assert room.status == "unbounded", room.message
-    assert 3300 < len(room.x) <= 6000 and room.resolution["H_edge"] <= 0.5
+    # it refines past where the smaller budget stopped (its upkeeps may collapse crowded edges afterwards)
+    peak = lambda r: max(x["vertices_after"] for x in r.refinements)
+    assert peak(room) > peak(short) and len(room.x) <= 6000
+    assert room.resolution["H_edge"] <= 0.5
     assert room.refinements[-1]["reason"] == "runaway"
     # the runs are the same run until the first refinement of the runaway, which the smaller budget caps
     first = next(r["iteration"] for r in room.refinements if r["reason"] == "runaway")
@@ -115,9 +120,18 @@ def test_a_change_of_class_is_an_event_not_an_end():
     assert stop.status == "left_family" and stop.nit == res.transitions[0]["iteration"]
 
 
+def _runaway(res):
+    """A run that ended running away: ``unbounded``, or ``under_resolved`` at a refinement of the runaway."""
+    return res.status == "unbounded" or (res.status == "under_resolved" and res.message.startswith("runaway"))
+
+
 def test_statuses_are_robust_to_rounding_of_the_input():
     """A small grid with every template vertex moved by 1e-12 R: the same status and class on every row
-    whose |lambda_min| is above its margin plus its residual, energies within 1e-8 relative."""
+    whose |lambda_min| is above its margin plus its residual, energies within 1e-8 relative.  A runaway has no
+    lambda_min: it must run away in both runs, with the same class.  (The sphere at r 5, Γ 0.33 escapes its
+    l = 2 saddle, which amplifies the 1e-12 exponentially: the two paths differ in the third digit of an
+    upkeep's angles by iteration 18, and whether the runaway then meets a resolved check first (unbounded) or a
+    refinement that cannot keep up, at H_edge 0.53 against the target 0.5 (under_resolved), is a race.)"""
     rng = np.random.default_rng(12)
     grid = [("sphere", Parameters(1.0, 2.0)), ("icosahedron", Parameters(0.5, 3.0)),
             ("sphere", Parameters(5.0, 0.33)), ("icosahedron", Parameters(10.0, 0.33, 4.0))]
@@ -128,6 +142,9 @@ def test_statuses_are_robust_to_rounding_of_the_input():
         b = relax_droplet(v + 1e-12 * rng.standard_normal(v.shape), f, d, dv, p, o)
         st = a.stability
         if st is not None and abs(st["lambda_min"]) <= st["margin"] + st["residuals"][0]:
+            continue
+        if _runaway(a) or _runaway(b):
+            assert _runaway(a) and _runaway(b) and a.final["family"] == b.final["family"], (a.message, b.message)
             continue
         assert (a.status, a.final["family"]) == (b.status, b.final["family"]), (name, p, a.message, b.message)
         if a.status == "minimum":
