@@ -650,9 +650,10 @@ def collapse_crowded(vertices, faces, protected=None, *, allowance, factor=0.125
     the edge the shape needs there.  An edge is *crowded* when it is shorter than ``factor`` times the
     shorter of its ends' ``allowance`` (the longest edge the resolution allows there).  The crowded
     edges are collapsed in groups of similar allowance (factors of 2, finest first): in a group with
-    smallest allowance ``a``, edges shorter than ``factor * a`` whose ends are both crowded are
-    collapsed (:func:`relax.mesh.remesh.collapse_short_edges`; every other vertex is kept, in place),
-    never creating an edge longer than ``a / 2``.  Delaunay flips follow.
+    smallest allowance ``a``, the ends of its crowded edges may be removed, and edges shorter than
+    ``factor * a`` touching one are collapsed (:func:`relax.mesh.remesh.collapse_short_edges`; every
+    other vertex is kept, in place), never creating an edge longer than ``a / 2``.  Delaunay flips
+    follow.
 
     Parameters
     ----------

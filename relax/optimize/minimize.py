@@ -53,8 +53,9 @@ positions = the current shape, new normals, when ``max|u|`` exceeds
 smallest angle falls below ``upkeep_min_angle`` or a triangle folds (with
 refinement on, it first collapses the crowded edges,
 :func:`relax.mesh.refine.collapse_crowded`); it changes the energy, and each
-upkeep's change is recorded.  ``max_upkeeps`` bounds the upkeeps that bring
-no progress.  No upkeep follows a certificate.
+upkeep's change is recorded.  ``max_upkeeps`` bounds the mesh events
+(upkeeps, refinements during the run) that bring no progress.  No upkeep
+follows a certificate.
 
 Force density: ``max_i |(Π_S^T ∂F/∂u)_i| / a`` over the vertices free to
 move, with ``a`` the initial mean vertex area (units κ/R³): the normal force
