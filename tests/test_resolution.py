@@ -176,6 +176,15 @@ def test_only_mesh_events_that_bring_no_progress_count_against_the_budget():
     assert run.unproductive_mesh_events() == 2
     run.lstate.f = 8.5
     assert run.unproductive_mesh_events() == 3
+    # and upkeep_budget bounds them all: 4 productive upkeeps against a budget of 4 (a mesh whose smallest
+    # angle, 54 deg, is below upkeep_min_angle 59 needs one)
+    run = Relaxation(d, Parameters(0.5, 3.0, 0.0, 0.0), RelaxOptions(upkeep_budget=4, upkeep_min_angle=59.0))
+    run.start(v, f, dv)
+    run.upkeeps = [up(3 * k, k, 10.0 - k) for k in range(4)]
+    run.lstate.f = 5.0
+    assert run.unproductive_mesh_events() == 0
+    ev = run.mesh_event(run.physical())
+    assert ev.kind == "mesh_failed" and "budget of 4 upkeeps" in ev.message
 
 
 def test_an_upkeep_collapses_a_crowd_of_vertices_and_keeps_defects_and_volume():

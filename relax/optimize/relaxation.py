@@ -698,6 +698,10 @@ class Relaxation:
                                         f"brought no progress ({len(self.upkeeps)} upkeeps, {len(self.refinements)} "
                                         f"refinements in all; min angle {amin:.2f} deg, {folds} folds): it cannot "
                                         f"follow the shape")
+        if len(self.upkeeps) >= o.upkeep_budget:
+            return Event("mesh_failed", f"the mesh needed more than the budget of {o.upkeep_budget} upkeeps (one every "
+                                        f"{self.ctl.nit / len(self.upkeeps):.1f} iterations; min angle {amin:.2f} deg, "
+                                        f"{folds} folds): it cannot follow the shape")
         return self.mesh_upkeep(P, amin, folds)
 
     def unproductive_mesh_events(self):
@@ -739,7 +743,7 @@ class Relaxation:
         None.  At most ``stall_upkeeps`` of them."""
         o = self.opt
         if not o.upkeep or sum(r.get("reason") in ("kink", "stall") for r in self.upkeeps) >= o.stall_upkeeps \
-                or self.unproductive_mesh_events() >= o.max_upkeeps:
+                or self.unproductive_mesh_events() >= o.max_upkeeps or len(self.upkeeps) >= o.upkeep_budget:
             return None
         P = self.physical()
         if P is None:

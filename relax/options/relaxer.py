@@ -92,6 +92,12 @@ class RelaxOptions:
         descending do not count, however many: a shape that travels far (the platelet at r 10, Γ 0.33,
         Υ 4 contracts into a six-armed star) needs an upkeep every few iterations, each of which
         restores its triangles.
+    upkeep_budget : int
+        Upkeeps in all, productive or not: a shape that needs more (one every few iterations over
+        hundreds of iterations: the platelet at r 9.15, Γ 0.8 descends from E 1,369 to 680 in 476
+        iterations with 103 upkeeps, each followed by descent) is one the mesh cannot follow, a mesh
+        failure (``under_resolved`` where the mesh does not resolve the shape); the paper's-point
+        platelet needs 44.
     stall_upkeeps : int
         Upkeeps allowed when Newton stalls with a triangle at a right angle (the mixed Voronoi
         area, hence E, has a kink there, and a minimum of normal motion can sit on it); each moves
@@ -167,6 +173,7 @@ class RelaxOptions:
     upkeep_min_angle: float = option(10.0, "float", low=0.0, low_open=True, high=60.0, unit="deg")
     failure_min_angle: float = option(1.0, "float", low=0.0, low_open=True, high=60.0, unit="deg")
     max_upkeeps: int = option(20, "int", low=1)
+    upkeep_budget: int = option(100, "int", low=1)
     stall_upkeeps: int = option(2, "int", low=0)
     runaway_area: float = option(3.5, "float", low=1.0, low_open=True)
     runaway_growth: float = option(1.5, "float", low=1.0, low_open=True)
