@@ -176,9 +176,10 @@ def test_each_term_gradient_on_perturbed_templates(templates, name):
         assert worst < 1e-6, (term, worst)
 
 
-@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+@pytest.mark.parametrize("name", ["sphere", "icosahedron"])
 def test_paper_working_point_runs_to_a_documented_status(templates, name):
-    """r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0: the regime with negative bare tension (SPEC section 5)."""
+    """r = 10, Gamma = 0.33, Upsilon = 4, Pi = 0: the regime with negative bare tension (SPEC section 5).  (The
+    platelet there: tests/test_resolution.py, test_the_paper_point_platelet_follows_its_contraction_to_a_minimum.)"""
     from relax.optimize import STATUSES
 
     t = templates[name]

@@ -221,17 +221,15 @@ def test_an_upkeep_collapses_a_crowd_of_vertices_and_keeps_defects_and_volume():
     assert res.status == "minimum" and abs(res.fun / (3 * np.pi) - 1) < 0.01
 
 
-@pytest.mark.slow
 def test_the_paper_point_platelet_follows_its_contraction_to_a_minimum():
     """The platelet at the paper's point (r 10, Γ 0.33, Υ 4) contracts in-plane into a six-armed star: its rim
     moves inward by about 1 R, far more than its radius of curvature, and normal motion crowds the corners'
     vertices (1e-4 R edges).  With the crowds collapsed at each upkeep and only unproductive ones counted,
     the run reaches a certified minimum of class other on a resolved mesh, after more than 20 upkeeps
-    (it ended under_resolved after 20 before); its energy lies below the relaxed sphere's (-61.8)."""
-    from relax.workflows.sweep import sweep_relax_defaults
-
+    (it ended under_resolved after 20 before), within the default 500 iterations (about 430, 50 s); its energy
+    lies below the relaxed sphere's (-61.8)."""
     v, f, d, dv = make_template("platelet", n_vertices=642).arrays()
-    res = relax_droplet(v, f, d, dv, Parameters(10.0, 0.33, 4.0, 0.0), sweep_relax_defaults())
+    res = relax_droplet(v, f, d, dv, Parameters(10.0, 0.33, 4.0, 0.0), RelaxOptions())
     assert res.status == "minimum", res.message
     assert res.final["family"] == "other" and res.resolution["H_edge"] <= 0.5
     assert res.upkeep["count"] > 20 and res.upkeep["unproductive"] < 20 and res.upkeep["crowded"] > 100
