@@ -437,15 +437,19 @@ def test_restore_volume_exact_and_on_wall():
             assert c[2] == wall and w2[:, 2].max() == pytest.approx(wall, abs=1e-15)
 
 
-def _crowded_sphere(level=3, s=0.02, rho=1.2):
-    """An icosphere whose vertices near vertex 0 are pulled towards it along the sphere (a radial map with
-    gain ``s + (1 - s) (d / rho)^3``, the identity beyond ``rho``): a crowd like the one normal motion leaves at
-    a contracting rim, on a surface whose |H| is 1 everywhere."""
-    v, f = icosphere(level)
-    c = v[0]
+def crowd_towards(v, c, s=0.02, rho=1.2):
+    """Unit-sphere vertices ``v`` pulled towards the point ``c`` along the sphere (a radial map with gain
+    ``s + (1 - s) (d / rho)^3``, the identity beyond ``rho``): a crowd like the one normal motion leaves at a
+    contracting rim, on a surface whose |H| is 1 everywhere."""
     t = np.clip(np.linalg.norm(v - c, axis=1) / rho, 0.0, 1.0)
     w = c + (v - c) * (s + (1.0 - s) * t ** 3)[:, None]
-    return w / np.linalg.norm(w, axis=1)[:, None], f
+    return w / np.linalg.norm(w, axis=1)[:, None]
+
+
+def _crowded_sphere(level=3):
+    """An icosphere crowded towards its vertex 0 (:func:`crowd_towards`)."""
+    v, f = icosphere(level)
+    return crowd_towards(v, v[0]), f
 
 
 def test_collapse_crowded_removes_the_crowd_and_nothing_else():

@@ -192,11 +192,10 @@ def test_an_upkeep_collapses_a_crowd_of_vertices_and_keeps_defects_and_volume():
     0.16 R resolves the sphere, the crowd normal motion leaves at a contracting rim): an upkeep collapses the
     crowd first (every defect vertex kept in place), to no edge below 1/16 of the allowance; the volume is exact,
     and the relaxation goes on to the sphere's minimum within 1 % of 3 pi."""
+    from test_refine import crowd_towards
+
     v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
-    c = v[dv[0]]
-    t = np.clip(np.linalg.norm(v - c, axis=1) / 1.2, 0.0, 1.0)
-    w = c + (v - c) * (0.02 + 0.98 * t ** 3)[:, None]
-    w /= np.linalg.norm(w, axis=1)[:, None]
+    w = crowd_towards(v, v[dv[0]])
     p = Parameters(0.5, 3.0, 0.0, 0.0)
     run = Relaxation(d, p, RelaxOptions())
     run.start(w, f, dv)

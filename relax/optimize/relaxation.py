@@ -693,16 +693,23 @@ class Relaxation:
                 return Event("mesh_failed", f"degenerate or folded triangles (min angle {amin:.2f} deg, {folds} "
                                             f"folds), upkeep off")
             return None
-        if self.unproductive_mesh_events() >= o.max_upkeeps:
-            return Event("mesh_failed", f"the mesh needed more than {o.max_upkeeps} upkeeps or refinements that "
-                                        f"brought no progress ({len(self.upkeeps)} upkeeps, {len(self.refinements)} "
-                                        f"refinements in all; min angle {amin:.2f} deg, {folds} folds): it cannot "
-                                        f"follow the shape")
-        if len(self.upkeeps) >= o.upkeep_budget:
-            return Event("mesh_failed", f"the mesh needed more than the budget of {o.upkeep_budget} upkeeps (one every "
-                                        f"{self.ctl.nit / len(self.upkeeps):.1f} iterations; min angle {amin:.2f} deg, "
+        spent = self._upkeeps_spent()
+        if spent is not None:
+            return Event("mesh_failed", f"the mesh needed more than {spent[0]} ({spent[1]}; min angle {amin:.2f} deg, "
                                         f"{folds} folds): it cannot follow the shape")
         return self.mesh_upkeep(P, amin, folds)
+
+    def _upkeeps_spent(self):
+        """Which upkeep budget is spent, in words ``(budget, detail)``: ``max_upkeeps`` mesh events without
+        progress, or ``upkeep_budget`` upkeeps in all; None while neither is."""
+        o = self.opt
+        if self.unproductive_mesh_events() >= o.max_upkeeps:
+            return (f"{o.max_upkeeps} upkeeps or refinements that brought no progress",
+                    f"{len(self.upkeeps)} upkeeps, {len(self.refinements)} refinements in all")
+        if len(self.upkeeps) >= o.upkeep_budget:
+            return (f"the budget of {o.upkeep_budget} upkeeps",
+                    f"one every {self.ctl.nit / len(self.upkeeps):.1f} iterations")
+        return None
 
     def unproductive_mesh_events(self):
         """How many mesh events (upkeeps, and refinements during the run) brought no progress: the energy at
@@ -743,7 +750,7 @@ class Relaxation:
         None.  At most ``stall_upkeeps`` of them."""
         o = self.opt
         if not o.upkeep or sum(r.get("reason") in ("kink", "stall") for r in self.upkeeps) >= o.stall_upkeeps \
-                or self.unproductive_mesh_events() >= o.max_upkeeps or len(self.upkeeps) >= o.upkeep_budget:
+                or self._upkeeps_spent() is not None:
             return None
         P = self.physical()
         if P is None:
