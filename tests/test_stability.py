@@ -169,6 +169,42 @@ def test_assembled_local_hessian_matches_gradient_differences(name):
     assert abs(H - H.T).max() == 0
 
 
+def _distance4_colouring_reference(F, n):
+    """The obvious colouring: the pattern's square formed by sparse products, greedy in the order of its
+    row counts (the pre-kernel implementation)."""
+    import scipy.sparse as sp
+
+    rows = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0], np.arange(n)])
+    cols = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2], np.arange(n)])
+    A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    A.data[:] = 1.0
+    A2 = (A @ A).tocsr()
+    A2.data[:] = 1.0
+    A4 = (A2 @ A2).tocsr()
+    colour = -np.ones(n, np.int64)
+    for i in np.argsort(-np.diff(A4.indptr), kind="stable"):
+        used = set(colour[A4.indices[A4.indptr[i]:A4.indptr[i + 1]]].tolist())
+        colour[i] = next(c for c in range(n) if c not in used)
+    return A2, colour, A4
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_hessian_colouring_equals_the_sparse_product_reference(name):
+    """The compiled distance-4 colouring is the reference's, colour for colour, and it is valid: no two
+    vertices of one colour share a row of the 2-ring pattern."""
+    t = make_template(name, n_vertices=2562)
+    F = np.asarray(t.mesh.faces)
+    n = len(t.mesh.vertices)
+    pattern, colour = hessian_colouring(F, n)
+    A2, ref, A4 = _distance4_colouring_reference(F, n)
+    assert (pattern != A2).nnz == 0
+    np.testing.assert_array_equal(colour, ref)
+    r, c = A4.nonzero()
+    off = r != c
+    assert not np.any(colour[r[off]] == colour[c[off]])
+    assert 30 <= colour.max() + 1 < 60
+
+
 # --------------------------------------------------------------------------- the metric
 def test_metric_inverse_lives_in_the_constraint_space_and_is_symmetric():
     t = make_template("icosahedron", n_vertices=642)

@@ -128,16 +128,40 @@ def gradient_difference(grad, u, v, edge, warm=None, g0=None):
 
 
 @njit(cache=True)
-def _greedy_colour(indptr, indices, order):
+def _distance4_degree(indptr, indices):
+    """Vertices within two steps of the 2-ring pattern ``(indptr, indices)`` (itself included), per vertex:
+    the row counts of the pattern's square, without forming it."""
+    n = len(indptr) - 1
+    mark = -np.ones(n, np.int64)
+    deg = np.zeros(n, np.int64)
+    for i in range(n):
+        d = 0
+        for a in range(indptr[i], indptr[i + 1]):
+            j = indices[a]
+            for b in range(indptr[j], indptr[j + 1]):
+                k = indices[b]
+                if mark[k] != i:
+                    mark[k] = i
+                    d += 1
+        deg[i] = d
+    return deg
+
+
+@njit(cache=True)
+def _distance4_colour(indptr, indices, order):
+    """Greedy colouring in ``order``: each vertex takes the smallest colour that no vertex within two steps
+    of the 2-ring pattern ``(indptr, indices)`` has."""
     n = len(order)
     colour = -np.ones(n, np.int64)
     mark = -np.ones(n + 1, np.int64)
     for t in range(n):
         i = order[t]
-        for k in range(indptr[i], indptr[i + 1]):
-            c = colour[indices[k]]
-            if c >= 0:
-                mark[c] = i
+        for a in range(indptr[i], indptr[i + 1]):
+            j = indices[a]
+            for b in range(indptr[j], indptr[j + 1]):
+                c = colour[indices[b]]
+                if c >= 0:
+                    mark[c] = i
         c = 0
         while mark[c] == i:
             c += 1
@@ -153,7 +177,9 @@ def hessian_colouring(faces, n):
     pattern : (n, n) csr_matrix
         Nonzero where two vertices are at most two edges apart.
     colour : (n,) int64
-        Colours such that two vertices of one colour are more than four edges apart.
+        Colours such that two vertices of one colour are more than four edges apart: greedy, the
+        vertices with the most neighbours within four edges first (the square of the pattern is never
+        formed: 0.27 s at 40,962 vertices).
     """
     f = np.asarray(faces, np.int64)
     rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0], np.arange(n)])
@@ -163,11 +189,9 @@ def hessian_colouring(faces, n):
     A2 = (A @ A).tocsr()
     A2.data[:] = 1.0
     A2.sort_indices()
-    A4 = (A2 @ A2).tocsr()
-    A4.sort_indices()
-    order = np.argsort(-np.diff(A4.indptr), kind="stable").astype(np.int64)
-    colour = _greedy_colour(A4.indptr.astype(np.int64), A4.indices.astype(np.int64), order)
-    return A2, colour
+    indptr, indices = A2.indptr.astype(np.int64), A2.indices.astype(np.int64)
+    order = np.argsort(-_distance4_degree(indptr, indices), kind="stable").astype(np.int64)
+    return A2, _distance4_colour(indptr, indices, order)
 
 
 def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None,
