@@ -19,13 +19,15 @@ __all__ = ["DropletObjective", "evaluate_terms", "record"]
 
 
 def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=None, keep=None, perm=None,
-                   stress=None):
+                   stress=None, with_stress=True):
     """The five raw terms of a mesh (E_H signed), E_G from ``z_wall`` (default max z).
 
     ``keep``: a dict that receives the stress solution under ``"stress"`` (for output fields,
     so that they need no second solve).  ``perm``: an elimination order of the mesh for the
     stress solve (:func:`relax.stress.poisson.solve_stress`).  ``stress``: the StressResult of
-    these positions at the optimal flux, already computed (no solve then).
+    these positions at the optimal flux, already computed (no solve then).  ``with_stress``
+    False: no stress solve (``E_S`` and ``Phi`` NaN unless ``stress`` is given): for a record
+    at Υ = 0, where E_S is no part of the energy.
 
     Returns
     -------
@@ -34,7 +36,7 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
     vals, _, _ = geometric_energies_and_gradients(vertices, faces, 0, 0, 0, 0, z_wall=z_wall)
     out = {"E_W": float(vals[0]), "E_H": float(vals[1]), "E_C": float(vals[2]), "E_G": float(vals[3]),
            "volume": float(vals[4]), "E_S": float("nan"), "Phi": float("nan")}
-    if defects is not None:
+    if defects is not None and (with_stress or (stress is not None and phi is None)):
         from ..stress.poisson import solve_stress
 
         res = stress if (stress is not None and phi is None) else \
@@ -259,15 +261,18 @@ class DropletObjective:
         return float(np.abs(G).max() / area)
 
 
-def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None, perm=None, stress=None):
-    """Terms, total energy, descriptors and family of a physical state (``keep``, ``perm``, ``stress``: see
-    evaluate_terms)."""
+def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None, perm=None, stress=None,
+           with_stress=True, descriptors=None):
+    """Terms, total energy, descriptors and family of a physical state (``keep``, ``perm``, ``stress``,
+    ``with_stress``: see evaluate_terms; ``descriptors``: :func:`shape_descriptors` of ``P``, already
+    computed)."""
     zw = z_wall if (z_wall is not None and params.pi > 0) else None
-    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep, perm=perm, stress=stress)
+    terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep, perm=perm, stress=stress,
+                           with_stress=with_stress or params.upsilon != 0)
     t = {k: terms[k] for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
     if not np.isfinite(t["E_S"]):
         t["E_S"] = 0.0
-    desc = shape_descriptors(P, faces)
+    desc = shape_descriptors(P, faces) if descriptors is None else descriptors
     out = dict(terms)
     out["E"] = combine(t, params)
     out["z_top"] = float(P[:, 2].max())

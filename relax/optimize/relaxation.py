@@ -230,6 +230,7 @@ class Relaxation:
         self.block = None             # (n, b) the last certificate's whole block (the next run's eig_start)
         self._block_k = 0             # how many of its columns are the wanted modes
         self._block_normals = None    # (n, 3) the base normals they are displacements along
+        self._descriptors = None      # (P, faces, descriptors) of the last shape_descriptors call (descriptors())
         self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
@@ -274,8 +275,9 @@ class Relaxation:
         # the start's record: its stress is the first evaluation's (no second solve)
         P0 = self.obj.physical(self.lstate.x)
         perm = perm if perm is not None else self.record_perm()
+        # at Υ 0 the start's E_S is no part of E: no stress solve for it (the final record has one)
         self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm,
-                              stress=self.obj.stress_at(P0))
+                              stress=self.obj.stress_at(P0), with_stress=False, descriptors=self.descriptors(P0))
         self.family = self.initial["family"]
 
     def record_perm(self):
@@ -651,11 +653,22 @@ class Relaxation:
         self._fresh_point()
         self.work.rebases += 1
 
+    def descriptors(self, P):
+        """:func:`shape_descriptors` of ``P`` on the current mesh, kept for the next call at the same
+        positions (a stationary point's check and the final record see the same shape: 0.2 s at 40,962
+        vertices each)."""
+        kept = self._descriptors
+        if kept is not None and kept[1] is self.faces and np.array_equal(kept[0], P):
+            return dict(kept[2])
+        desc = shape_descriptors(P, self.faces)
+        self._descriptors = (np.array(P, dtype=np.float64), self.faces, desc)
+        return dict(desc)
+
     def shape_event(self, P):
         """The shape's class (a change is recorded in ``transitions``), its resolution (a refinement
         runs when it is not resolved) and the runaway: the event, or None."""
         o = self.opt
-        desc = shape_descriptors(P, self.faces)
+        desc = self.descriptors(P)
         cls = classify_shape(desc)
         if cls != self.family:
             h, _ = self.resolution(P)

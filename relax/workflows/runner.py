@@ -426,7 +426,7 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
     from .snapshots import Snapshots
 
     snaps = Snapshots(out, prep.defects, movie_frames=config.movie_frames, max_iter=config.relax.max_iter,
-                      snapshot_every=config.snapshot_every, resume=resume)
+                      snapshot_every=config.snapshot_every, resume=resume, stress_frames=config.upsilon != 0)
     if not resume:
         snaps.first(prep.vertices, prep.faces, prep.defect_vertices)
     stop = {"flag": False}

@@ -11,7 +11,8 @@ A series folder (a run, or a continuation branch: the same format) holds
 - ``<name>.pvd``: a ParaView collection; each ``DataSet`` has ``timestep`` = the step and
   ``file`` = its frame;
 - the frames, ``.vtu`` with point data ``H`` (signed mean curvature, 1/R) and ``sigma2`` (sigma^2
-  at the optimal flux, when the droplet has defects);
+  at the optimal flux, when the droplet has defects; at Upsilon = 0, where the stress is no part of
+  the energy, on the last frame only: one stress solve per frame cost 30 % of a 40,962-vertex run);
 - ``<name>.csv``: one row per frame, columns ``step, parameter, value, E, status`` (for a run:
   the iteration, ``force density``, its value in kappa/R^3, the energy in kappa, the phase
   ``lbfgs``/``newton`` and, on the last frame, the run's status).
@@ -64,11 +65,14 @@ class Snapshots:
         Largest gap between two frames (iterations).
     resume : bool
         Continue the series already in ``out``.
+    stress_frames : bool
+        ``sigma2`` on every frame (default; the run's Upsilon > 0), else on the last frame only.
     """
 
-    def __init__(self, out, defects, *, movie_frames, max_iter, snapshot_every, resume=False):
+    def __init__(self, out, defects, *, movie_frames, max_iter, snapshot_every, resume=False, stress_frames=True):
         self.out = Path(out)
         self.defects = defects
+        self.stress_frames = bool(stress_frames)
         self.ratio = schedule_ratio(movie_frames, max_iter)
         self.every = int(snapshot_every)
         self.pvd = self.out / "trajectory.pvd"
@@ -92,7 +96,7 @@ class Snapshots:
 
     def _sigma2(self, P, faces, dv, stress):
         if stress is None:
-            if self.defects is None or dv is None:
+            if self.defects is None or dv is None or not self.stress_frames:
                 return None
             from ..stress.poisson import StressError, StressSolver
 

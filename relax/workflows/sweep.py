@@ -32,7 +32,8 @@ metric, κ/R⁴, of the last level), ``E_relaxed`` (coarse level),
 level), ``H_edge`` (per-edge ``|H| x edge`` of the last level,
 :func:`relax.mesh.refine.resolution_metric`), ``class``, ``flags``, ``order``;
 the fixed template: ``E_fixed``, ``E_W_fixed`` ... ``E_G_fixed``,
-``Phi_fixed``; the relaxed terms of the last level (the fine one when there
+``Phi_fixed`` (``E_S_fixed`` and ``Phi_fixed`` NaN at Υ = 0, where the stress is no part of the
+energy and the start's is not solved); the relaxed terms of the last level (the fine one when there
 is one): ``E_W_relaxed`` ... ``E_G_relaxed``, ``Phi_relaxed``; the work:
 ``iterations``, ``iterations_fine``, ``saddles`` (saddles met and escaped),
 ``mode_l`` (dominant degree of the lowest mode), ``gradient_norm`` (force
