@@ -50,6 +50,26 @@ def test_a_short_run_leaves_a_movie(tmp_path):
     assert p3["sigma2"] == pytest.approx(s.sigma ** 2, rel=1e-8, abs=1e-14)
 
 
+def test_at_upsilon_0_only_the_final_state_solves_the_stress(tmp_path):
+    """At Υ = 0 the stress is no part of the energy: the start's record has no E_S or Φ* (null in the
+    summary) and only the last frame has sigma2, which is the final shape's own solution; the final record's
+    E_S is that solution's energy."""
+    from relax.stress import solve_stress
+    from shapes.templates import make_template
+
+    out = tmp_path / "run"
+    res, summary = run_relaxation(RunConfig(out=str(out), **{**BASE, "upsilon": 0.0}), handle_signals=False)
+    assert summary["status"] == "minimum"
+    assert summary["initial"]["E_S"] is None and summary["initial"]["Phi"] is None
+    frames = read_series(out / "trajectory.pvd")
+    assert len(frames) >= 4
+    assert all("sigma2" not in read_vtu(fr.file)[2] for fr in frames[:-1])
+    v, f, pdata, _ = read_vtu(frames[-1].file)
+    s = solve_stress(v, f, make_template("icosahedron", n_vertices=642).defects, np.array(res.defect_vertices))
+    assert pdata["sigma2"] == pytest.approx(s.sigma ** 2, rel=1e-8, abs=1e-14)
+    assert summary["final"]["E_S"] == pytest.approx(s.energy, rel=1e-8)
+
+
 def test_movie_frames_and_snapshot_every_bound_the_frames(tmp_path):
     few = run_relaxation(RunConfig(out=str(tmp_path / "few"), movie_frames=2, snapshot_every=5, **BASE),
                          handle_signals=False)[0]
