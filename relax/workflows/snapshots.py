@@ -12,7 +12,8 @@ A series folder (a run, or a continuation branch: the same format) holds
   ``file`` = its frame;
 - the frames, ``.vtu`` with point data ``H`` (signed mean curvature, 1/R) and ``sigma2`` (sigma^2
   at the optimal flux, when the droplet has defects; at Upsilon = 0, where the stress is no part of
-  the energy, on the last frame only: with the start record's, these solves were 3 s of a 12.7 s coarse-to-fine 40,962-vertex run);
+  the energy, on the last frame only: with the start record's, these solves were 3 s of a 12.7 s
+  coarse-to-fine 40,962-vertex run);
 - ``<name>.csv``: one row per frame, columns ``step, parameter, value, E, status`` (for a run:
   the iteration, ``force density``, its value in kappa/R^3, the energy in kappa, the phase
   ``lbfgs``/``newton`` and, on the last frame, the run's status).
