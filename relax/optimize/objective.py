@@ -36,10 +36,11 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
     vals, _, _ = geometric_energies_and_gradients(vertices, faces, 0, 0, 0, 0, z_wall=z_wall)
     out = {"E_W": float(vals[0]), "E_H": float(vals[1]), "E_C": float(vals[2]), "E_G": float(vals[3]),
            "volume": float(vals[4]), "E_S": float("nan"), "Phi": float("nan")}
-    if defects is not None and (with_stress or (stress is not None and phi is None)):
+    given = stress if phi is None else None
+    if defects is not None and (with_stress or given is not None):
         from ..stress.poisson import solve_stress
 
-        res = stress if (stress is not None and phi is None) else \
+        res = given if given is not None else \
             solve_stress(vertices, faces, defects, defect_vertices, phi=phi, perm=perm)
         out["E_S"], out["Phi"] = float(res.energy), float(res.phi)
         if keep is not None:
@@ -268,7 +269,7 @@ def record(P, faces, defects, defect_vertices, params, z_wall=None, keep=None, p
     computed)."""
     zw = z_wall if (z_wall is not None and params.pi > 0) else None
     terms = evaluate_terms(P, faces, defects, defect_vertices, z_wall=zw, keep=keep, perm=perm, stress=stress,
-                           with_stress=with_stress or params.upsilon != 0)
+                           with_stress=with_stress)
     t = {k: terms[k] for k in ("E_W", "E_H", "E_C", "E_S", "E_G")}
     if not np.isfinite(t["E_S"]):
         t["E_S"] = 0.0

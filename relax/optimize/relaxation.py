@@ -277,7 +277,8 @@ class Relaxation:
         perm = perm if perm is not None else self.record_perm()
         # at Υ 0 the start's E_S is no part of E: no stress solve for it (the final record has one)
         self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm,
-                              stress=self.obj.stress_at(P0), with_stress=False, descriptors=self.descriptors(P0))
+                              stress=self.obj.stress_at(P0), with_stress=self.params.upsilon != 0,
+                              descriptors=self.descriptors(P0))
         self.family = self.initial["family"]
 
     def record_perm(self):
