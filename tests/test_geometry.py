@@ -39,6 +39,15 @@ def test_kernels_match_reference(small_mesh):
     from relax.mesh.measures import enclosed_volume as numpy_volume   # the plain-numpy twin
     assert numpy_volume(v, f) == pytest.approx(vol, rel=1e-12)
     assert g.buoyancy_integral(v, f) == pytest.approx(wall, rel=1e-10)
+    # the per-edge resolution measure max(|H_i|, |H_j|) |x_i - x_j| of the compiled edge pass
+    from relax.mesh.base import unique_edges
+    from relax.mesh.refine import edge_curvature
+    E = unique_edges(f)[0]
+    per_edge, L = edge_curvature(v, f, E)
+    H = ref.mean_curvature(v, f)
+    L_ref = np.array([np.linalg.norm(v[i] - v[j]) for i, j in E])
+    assert np.allclose(L, L_ref, rtol=1e-14, atol=0)
+    assert np.allclose(per_edge, [max(abs(H[i]), abs(H[j])) * l for (i, j), l in zip(E, L_ref)], rtol=1e-9, atol=1e-12)
 
 
 def test_squashed_mesh_exercises_obtuse_branch():

@@ -93,17 +93,16 @@ def _cotangents(v, f):
 
 
 @njit(cache=True)
-def _face_geometry(v, f):
-    """Cotangents (m, 3), mixed Voronoi areas (n,) and angle deficits (n,) in one pass.
+def _cotangents_and_areas(v, f):
+    """Cotangents (m, 3) and mixed Voronoi areas (n,) in one pass over the faces.
 
-    The one kernel for these three per-mesh quantities (the stress solver calls it at
-    every evaluation; the public wrappers below use it too).
+    The one kernel for these per-mesh quantities (:func:`_face_geometry` adds the angle
+    deficits; the mean curvature and the areas alone need no arctangent).
     """
     n = v.shape[0]
     m = f.shape[0]
     cot = np.empty((m, 3))
     A = np.zeros(n)
-    s = np.zeros(n)
     for t in range(m):
         c0x = 0.0; c0y = 0.0; c0z = 0.0
         obtuse = -1
@@ -141,6 +140,18 @@ def _face_geometry(v, f):
                     A[f[t, k]] += 0.5 * fa
                 else:
                     A[f[t, k]] += 0.25 * fa
+    return cot, A
+
+
+@njit(cache=True)
+def _face_geometry(v, f):
+    """Cotangents (m, 3), mixed Voronoi areas (n,) and angle deficits (n,).
+
+    The stress solver calls it at every evaluation; the public wrappers below use it too.
+    """
+    cot, A = _cotangents_and_areas(v, f)
+    s = np.zeros(v.shape[0])
+    for t in range(f.shape[0]):
         for k in range(3):
             s[f[t, k]] += np.arctan2(1.0, cot[t, k])
     K = 2.0 * np.pi - s
@@ -161,6 +172,22 @@ def _mean_curvature_vectors(v, f, cot):
                 Y[i, d] += c * e
                 Y[j, d] -= c * e
     return Y
+
+
+@njit(cache=True)
+def _edge_curvature(v, edges, H):
+    """``max(|H_i|, |H_j|) |x_i - x_j|`` (e,) and the lengths ``|x_i - x_j|`` (e,) of edges (e, 2)."""
+    e = edges.shape[0]
+    per_edge = np.empty(e)
+    L = np.empty(e)
+    for k in range(e):
+        i = edges[k, 0]
+        j = edges[k, 1]
+        dx = v[j, 0] - v[i, 0]; dy = v[j, 1] - v[i, 1]; dz = v[j, 2] - v[i, 2]
+        lk = np.sqrt(dx * dx + dy * dy + dz * dz)
+        L[k] = lk
+        per_edge[k] = max(abs(H[i]), abs(H[j])) * lk
+    return per_edge, L
 
 
 @njit(cache=True)
@@ -255,7 +282,7 @@ def cotangents(vertices, faces):
 def mixed_voronoi_areas(vertices, faces):
     """Mixed Voronoi vertex areas (Meyer et al. 2003), (n,) float64; they sum to the area."""
     v, f = as_arrays(vertices, faces)
-    return _face_geometry(v, f)[1]
+    return _cotangents_and_areas(v, f)[1]
 
 
 def cotan_laplacian(vertices, faces):
@@ -309,7 +336,7 @@ def mean_curvature(vertices, faces, areas=None):
     v, f = as_arrays(vertices, faces)
     cross = _face_cross(v, f)
     if areas is None:
-        cot, areas, _ = _face_geometry(v, f)
+        cot, areas = _cotangents_and_areas(v, f)
     else:
         cot = _cotangents(v, f)
     Y = _mean_curvature_vectors(v, f, cot)

@@ -58,7 +58,7 @@ import numpy as np
 
 from .base import signed_volume
 from .measures import as_mesh_arrays
-from .geometry import mean_curvature, mixed_voronoi_areas, vertex_normals
+from .geometry import _edge_curvature, mean_curvature, mixed_voronoi_areas, vertex_normals
 from .remesh import collapse_short_edges, flip_edges, tangential_smoothing
 
 __all__ = [
@@ -178,9 +178,8 @@ def edge_curvature(vertices, faces, edges, H=None):
     """
     if H is None:
         H = mean_curvature(vertices, faces)
-    aH = np.abs(H)
-    L = _edge_lengths(vertices, edges)
-    return np.maximum(aH[edges[:, 0]], aH[edges[:, 1]]) * L, L
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    return _edge_curvature(V, np.ascontiguousarray(edges, dtype=np.int64), np.ascontiguousarray(H, dtype=np.float64))
 
 
 def resolution_metric(vertices, faces):
