@@ -56,6 +56,26 @@ def test_objective_gradient_matches_finite_differences(templates, name, motion, 
         assert _fd_check(obj, u, rng) < 1e-6
 
 
+def test_objective_results_are_the_callers_own(templates):
+    """The objective computes in one reused kernel workspace; what it returns is not overwritten by its next
+    evaluation: the first point's E, gradient, dV/dP and values equal a fresh objective's there."""
+    t = templates["icosahedron"]
+    rng = np.random.default_rng(5)
+    params = Parameters(r=1.3, gamma=0.7, upsilon=0.0, pi=0.5)
+    make = lambda: DropletObjective(t.mesh.vertices, t.mesh.faces, None, None, params, V0,
+                                    t.mesh.vertices[:, 2].max() + 0.01)
+    obj = make()
+    P1 = obj.physical(0.01 * rng.standard_normal(len(t.mesh.vertices)))
+    P2 = obj.physical(0.01 * rng.standard_normal(len(t.mesh.vertices)))
+    first = obj.energy_and_gradient_physical(P1)
+    obj.energy_and_gradient_physical(P2)
+    fresh = make().energy_and_gradient_physical(P1)
+    assert first[0] == fresh[0]
+    for a, b in zip(first[1:], fresh[1:]):
+        assert np.array_equal(a, b)
+    assert not np.array_equal(first[1], obj.energy_and_gradient_physical(P2)[1])
+
+
 def test_volume_is_exact_for_any_free_positions(templates):
     t = templates["icosahedron"]
     rng = np.random.default_rng(2)

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from ..energy.fused import geometric_energies_and_gradients
+from ..energy.fused import FusedWorkspace, geometric_energies_and_gradients
 
 __all__ = ["hessian_vector_fd", "hessian_colouring", "assemble_geometric_hessian", "HessianOperator",
            "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP"]
@@ -244,8 +244,10 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
     w = [float(x) for x in weights]
     dX = np.empty((n, 3))
 
+    ws = FusedWorkspace(n, len(f))          # one set of buffers for the 1 + colours (x 2) calls
+
     def normal_force(P):
-        _, g, gv = geometric_energies_and_gradients(P, f, *w, z_wall=z_wall)
+        _, g, gv = geometric_energies_and_gradients(P, f, *w, z_wall=z_wall, workspace=ws)
         return np.einsum("ij,ij->i", g - pressure * gv, normals)
 
     l0 = None if central else normal_force(X)

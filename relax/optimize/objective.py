@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..energy.fused import geometric_energies_and_gradients
+from ..energy.fused import FusedWorkspace, geometric_energies_and_gradients
 from ..energy.total import Parameters, combine
 from ..mesh import geometry as geo
 from ..mesh.descriptors import classify_shape, shape_descriptors
@@ -98,6 +98,7 @@ class DropletObjective:
         # checkpoint so that a resumed run is bit-identical (relax.stress.StressSolver)
         self.stress_solver = None
         self.last_scale = 1.0   # sum of |weighted terms| at the last evaluation (its rounding scale)
+        self._workspace = None  # the geometric kernel's buffers (relax.energy.fused.FusedWorkspace), made on use
         # an optional test of the shapes the minimiser may go to (P -> bool): a shape that fails it
         # counts as a failed trial (energy inf), so line searches and trust regions step back from it
         self.admissible = None
@@ -147,8 +148,13 @@ class DropletObjective:
     def energy_and_gradient_physical(self, P):
         """E and dE/dP at physical positions, with dV/dP and the raw geometric values."""
         w = self.w
+        ws = self._workspace
+        if ws is None or ws.shape != (len(P), len(self.faces)):
+            ws = self._workspace = FusedWorkspace(len(P), len(self.faces))
         vals, g, gV = geometric_energies_and_gradients(
-            P, self.faces, w["E_W"], w["E_H"], w["E_C"], w["E_G"], z_wall=self.z_wall)
+            P, self.faces, w["E_W"], w["E_H"], w["E_C"], w["E_G"], z_wall=self.z_wall, workspace=ws)
+        # the workspace's arrays are overwritten by the next call: the caller gets its own
+        vals, g, gV = vals.copy(), g.copy(), gV.copy()
         E = vals[0] * w["E_W"] + vals[1] * w["E_H"] + vals[2] * w["E_C"] + vals[3] * w["E_G"]
         scale = abs(vals[0] * w["E_W"]) + abs(vals[1] * w["E_H"]) + abs(vals[2] * w["E_C"]) + abs(vals[3] * w["E_G"])
         if self.use_stress:
