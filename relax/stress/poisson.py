@@ -557,4 +557,5 @@ def solve_stress(vertices, faces, defects, defect_vertices, phi=None, perm=None)
     >>> round(opt.phi, 2), round(opt.energy, 4), round(opt.energy_at(0.0), 3)
     (0.65, 0.0031, 0.023)
     """
-    return StressSolver(vertices, faces, defects, defect_vertices, perm=perm).solve(vertices, phi)
+    # one solve: the direct path only (no L D L^T arrays for later reuse, 0.4 s at 163,842 vertices)
+    return StressSolver(vertices, faces, defects, defect_vertices, perm=perm, reuse=False).solve(vertices, phi)
