@@ -73,8 +73,9 @@ STALL_RESTARTS = 3
 #: 5.4e-7 at 163,842, 9.0e-6 at 655,362 for the sphere at r 0.5, Γ 3), above any fixed gtol at large N
 FLOOR_FACTOR = 3.0
 #: Newton rejections in a row after which a force density within FLOOR_CAP x gtol is measured against
-#: its floor (a stall at the floor costs this many trial steps, not 9: at 163,842 vertices 0.3 s each)
-FLOOR_PROBE = 3
+#: its floor: the first (a rejected step moves nothing, so the point measured is the one that would be
+#: certified after more; each trial step costs 0.3-0.5 s at 163,842 vertices, the measurement two gradients)
+FLOOR_PROBE = 1
 #: ... but never above this multiple of gtol: a floor that high is not rounding of a sound mesh but of
 #: sliver triangles (a platelet's rim at 0.01 degrees measured 1e-4 at 10,089 vertices), and a point
 #: there is ``stalled``, not certified
