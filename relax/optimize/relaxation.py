@@ -73,8 +73,8 @@ STALL_RESTARTS = 3
 #: 5.4e-7 at 163,842, 9.0e-6 at 655,362 for the sphere at r 0.5, Γ 3), above any fixed gtol at large N
 FLOOR_FACTOR = 3.0
 #: Newton rejections in a row after which a force density within FLOOR_CAP x gtol is measured against
-#: its floor: the first (a rejected step moves nothing, so the point measured is the one that would be
-#: certified after more; each trial step costs 0.3-0.5 s at 163,842 vertices, the measurement two gradients)
+#: its floor: the first (a rejected step moves nothing: a point at its floor is certified where it stands,
+#: without more trial steps of 0.3-0.5 s each at 163,842 vertices; the measurement costs two gradients)
 FLOOR_PROBE = 1
 #: ... but never above this multiple of gtol: a floor that high is not rounding of a sound mesh but of
 #: sliver triangles (a platelet's rim at 0.01 degrees measured 1e-4 at 10,089 vertices), and a point
