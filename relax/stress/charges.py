@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from ..mesh.defects import Defects
-from ..mesh.geometry import _face_geometry, enclosed_volume, equivalent_radius
+from ..mesh.geometry import enclosed_volume, equivalent_radius, mixed_voronoi_areas
 from ..mesh.measures import as_mesh_arrays
 from .result import StressError
 
@@ -148,7 +148,7 @@ def charge_density(vertices, faces, defects, defect_vertices, areas=None):
     v, f = _checked_arrays(vertices, faces)
     dv, s0, s1 = _check_defects(defects, defect_vertices, len(v))
     if areas is None:
-        areas = _face_geometry(v, f)[1]
+        areas = mixed_voronoi_areas(v, f)
     areas = np.ascontiguousarray(areas, dtype=np.float64)
     if areas.shape != (len(v),):
         raise StressError(f"areas must have shape ({len(v)},), got {areas.shape}")
