@@ -195,7 +195,7 @@ def test_hessian_colouring_equals_the_sparse_product_reference(name):
     t = make_template(name, n_vertices=2562)
     F = np.asarray(t.mesh.faces)
     n = len(t.mesh.vertices)
-    pattern, colour = hessian_colouring(F, n)
+    pattern, colour = hessian_colouring(F, n, kind="distance4")
     A2, ref, A4 = _distance4_colouring_reference(F, n)
     assert (pattern != A2).nnz == 0
     np.testing.assert_array_equal(colour, ref)
@@ -203,6 +203,55 @@ def test_hessian_colouring_equals_the_sparse_product_reference(name):
     off = r != c
     assert not np.any(colour[r[off]] == colour[c[off]])
     assert 30 <= colour.max() + 1 < 60
+
+
+def _two_coloured_paths(pattern, colour):
+    """Paths a-b-c-d of the pattern's graph on two colours, by plain enumeration (the reference)."""
+    nbrs = [set(pattern.indices[pattern.indptr[i]:pattern.indptr[i + 1]].tolist()) - {i}
+            for i in range(pattern.shape[0])]
+    bad = []
+    for b in range(len(nbrs)):
+        for c in nbrs[b]:
+            for a in nbrs[b] - {c}:
+                if colour[a] != colour[c]:
+                    continue
+                for d in nbrs[c] - {b, a}:
+                    if colour[d] == colour[b]:
+                        bad.append((a, b, c, d))
+    return bad
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_star_colouring_is_a_star_colouring_and_recovers_every_entry(name):
+    """The default colouring is proper with no two-coloured path on four vertices (plain enumeration), has
+    fewer colours than the distance-4 one, and a random symmetric matrix with the pattern is recovered
+    exactly from its compressed columns ``H S`` (S the colours' indicators)."""
+    import scipy.sparse as sp
+    from relax.optimize.hessian import recovery_index
+
+    t = make_template(name, n_vertices=642)
+    F = np.asarray(t.mesh.faces)
+    n = len(t.mesh.vertices)
+    pattern, colour = hessian_colouring(F, n)
+    _, colour4 = hessian_colouring(F, n, kind="distance4")
+    r, c = pattern.nonzero()
+    assert not np.any(colour[r[r != c]] == colour[c[r != c]])
+    assert _two_coloured_paths(pattern, colour) == []
+    nc = colour.max() + 1
+    assert nc <= 0.85 * (colour4.max() + 1)
+    rng = np.random.default_rng(3)
+    B = pattern.astype(np.float64)
+    B.data = rng.standard_normal(B.nnz)
+    H = (B + B.T).tocsr()
+    S = sp.csr_matrix((np.ones(n), (np.arange(n), colour)), shape=(n, nc))
+    D = (H @ S).toarray()
+    rows, cols, src_row, src_col = recovery_index(pattern, colour)
+    assert abs(sp.csr_matrix((D[src_row, src_col], (rows, cols)), shape=(n, n)) - H).max() == 0.0
+    # a distance-4 colouring reads every entry from its own row; a bad colouring is refused
+    _, _, src_row4, _ = recovery_index(pattern, colour4)
+    np.testing.assert_array_equal(src_row4, rows)
+    with pytest.raises(ValueError, match="not a star colouring"):
+        recovery_index(pattern, colour % 3)
 
 
 # --------------------------------------------------------------------------- the metric

@@ -9,12 +9,14 @@ Two routes, checked against each other in the tests:
 - :func:`assemble_geometric_hessian` — the sparse Hessian of the *local*
   Lagrangian ``E_W − r E_H + Γ r² E_C + Π r⁴ E_G − p V`` (p the pressure,
   the volume multiplier), assembled column by column by differences
-  of the fused gradient kernel with a distance-4 colouring of the vertex
-  graph: the gradient at a vertex depends on its 2-ring only, so columns whose
-  vertices are more than four edges apart never share a row and can be
-  perturbed together.  About 35 colours on these meshes, whatever their size:
-  about 70 kernel calls (central differences, two per colour: the certificate's
-  choice, since forward ones' rounding grows with the largest eigenvalue) or 36
+  of the fused gradient kernel with a star colouring of the 2-ring pattern's
+  graph (the gradient at a vertex depends on its 2-ring only): every entry of
+  the symmetric matrix is the only one of its colour in its row or in its
+  column, so it is read off one compressed column (:func:`recovery_index`).
+  28-29 colours on these meshes, whatever their size (a distance-4 colouring,
+  no two columns of a colour sharing a row, needs 35-37):
+  about 58 kernel calls (central differences, two per colour: the certificate's
+  choice, since forward ones' rounding grows with the largest eigenvalue) or 30
   (forward, one per colour and one at the point) give the whole matrix.  At a stationary point, restricted
   to the constraint space S (:mod:`relax.optimize.metric`), it *is* the
   Hessian of the volume-constrained energy (the Hessian of the exact-volume
@@ -32,7 +34,7 @@ from numba import njit
 
 from ..energy.fused import FusedWorkspace, geometric_energies_and_gradients
 
-__all__ = ["hessian_vector_fd", "hessian_colouring", "assemble_geometric_hessian", "HessianOperator",
+__all__ = ["hessian_vector_fd", "hessian_colouring", "recovery_index", "assemble_geometric_hessian", "HessianOperator",
            "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP"]
 
 #: central-difference step, as a fraction of the mean edge length per unit of max|v|
@@ -169,18 +171,76 @@ def _distance4_colour(indptr, indices, order):
     return colour
 
 
-def hessian_colouring(faces, n):
+@njit(cache=True)
+def _star_colour(indptr, indices, order, max_colours):
+    """Greedy star colouring of the graph ``(indptr, indices)`` (self loops ignored) in ``order``.
+
+    A star colouring is a proper colouring in which every path on four vertices has at least three
+    colours.  Each vertex ``v`` takes the smallest colour not forbidden by a path it would close with
+    vertices coloured before it: the colour of every coloured neighbour ``w`` (proper); for a coloured
+    neighbour ``x`` of ``w`` (``x`` ≠ ``v``), the colour of ``x`` when ``x`` has another neighbour of
+    ``w``'s colour (the path ``v w x y`` would be two-coloured) or ``v`` has (``y v w x``).  Every path
+    on four vertices is checked when its last vertex is coloured, so the result is a star colouring.
+    ``count[v, c]``: coloured neighbours of ``v`` of colour ``c``.  Returns -1 colours if more than
+    ``max_colours`` were needed.
+    """
+    n = len(order)
+    colour = -np.ones(n, np.int64)
+    count = np.zeros((n, max_colours), np.int16)
+    mark = -np.ones(max_colours + 1, np.int64)
+    for t in range(n):
+        v = order[t]
+        for a in range(indptr[v], indptr[v + 1]):
+            w = indices[a]
+            cw = colour[w]
+            if w == v or cw < 0:
+                continue
+            mark[cw] = v
+            both = count[v, cw] >= 2
+            for b in range(indptr[w], indptr[w + 1]):
+                x = indices[b]
+                cx = colour[x]
+                if x == v or x == w or cx < 0:
+                    continue
+                if both or count[x, cw] >= 2:
+                    mark[cx] = v
+        c = 0
+        while mark[c] == v:
+            c += 1
+        if c >= max_colours:
+            return -np.ones(n, np.int64)
+        colour[v] = c
+        for a in range(indptr[v], indptr[v + 1]):
+            w = indices[a]
+            if w != v:
+                count[w, c] += 1
+    return colour
+
+
+def hessian_colouring(faces, n, kind="star"):
     """2-ring sparsity pattern of the local Hessian and a colouring of its columns.
+
+    Parameters
+    ----------
+    faces : (m, 3) int64
+    n : int
+        Vertex count.
+    kind : {"star", "distance4"}
+        ``"star"`` (default): a star colouring of the pattern's graph (:func:`_star_colour`), about
+        half the colours of ``"distance4"``; every entry of the symmetric Hessian is still read off
+        one compressed column directly (:func:`recovery_index`).  ``"distance4"``: two vertices of
+        one colour are more than four edges apart (no two share a row of the pattern).
 
     Returns
     -------
     pattern : (n, n) csr_matrix
         Nonzero where two vertices are at most two edges apart.
     colour : (n,) int64
-        Colours such that two vertices of one colour are more than four edges apart: greedy, the
-        vertices with the most neighbours within four edges first (the square of the pattern is never
-        formed: 0.27 s at 40,962 vertices).
+        Greedy, the vertices with the most neighbours within four edges first (the square of the
+        pattern is never formed: 0.27 s at 40,962 vertices).
     """
+    if kind not in ("star", "distance4"):
+        raise ValueError(f"kind must be 'star' or 'distance4', got {kind!r}")
     f = np.asarray(faces, np.int64)
     rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0], np.arange(n)])
     cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2], np.arange(n)])
@@ -190,8 +250,55 @@ def hessian_colouring(faces, n):
     A2.data[:] = 1.0
     A2.sort_indices()
     indptr, indices = A2.indptr.astype(np.int64), A2.indices.astype(np.int64)
-    order = np.argsort(-_distance4_degree(indptr, indices), kind="stable").astype(np.int64)
+    deg4 = _distance4_degree(indptr, indices)
+    order = np.argsort(-deg4, kind="stable").astype(np.int64)
+    if kind == "star":
+        # never more colours than the distance-4 colouring could need (its bound: the largest 4-ring)
+        colour = _star_colour(indptr, indices, order, int(deg4.max()) + 1)
+        if colour[0] >= 0:
+            return A2, colour
     return A2, _distance4_colour(indptr, indices, order)
+
+
+def recovery_index(pattern, colour):
+    """Where each entry of a symmetric matrix with ``pattern`` stands in its compressed columns.
+
+    ``D[:, c] = H s_c`` with ``s_c`` the indicator of colour ``c``: ``D[i, c] = Σ H_ik`` over the
+    ``k`` of colour ``c`` in row ``i``.  ``H_ij = D[i, colour[j]]`` when ``j`` is the only vertex of
+    its colour in row ``i``, else ``D[j, colour[i]]`` (for a star colouring, ``i`` is then the only
+    one of its colour in row ``j``; for a distance-4 colouring the first case always holds).
+
+    Parameters
+    ----------
+    pattern : (n, n) csr_matrix, sorted indices
+    colour : (n,) int64
+
+    Returns
+    -------
+    rows, cols : (nnz,) int64
+        The pattern's entries, row by row.
+    src_row, src_col : (nnz,) int64
+        ``H[rows, cols] = D[src_row, src_col]``.
+
+    Raises
+    ------
+    ValueError
+        If some entry can be read from neither column (not a star colouring of the pattern).
+    """
+    n = pattern.shape[0]
+    nc = int(colour.max()) + 1
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr))
+    cols = pattern.indices.astype(np.int64)
+    count = np.bincount(rows * nc + colour[cols], minlength=n * nc)
+    direct = count[rows * nc + colour[cols]] == 1
+    mirror = count[cols * nc + colour[rows]] == 1
+    if not np.all(direct | mirror):
+        bad = int(np.flatnonzero(~(direct | mirror))[0])
+        raise ValueError(f"the colouring is not a star colouring of the pattern: entry ({rows[bad]}, {cols[bad]}) "
+                         "shares both its compressed columns")
+    src_row = np.where(direct, rows, cols)
+    src_col = np.where(direct, colour[cols], colour[rows])
+    return rows, cols, src_row, src_col
 
 
 def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None,
@@ -259,9 +366,8 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
             D[:, c] = (lp - normal_force(X - dX)) / (2.0 * eps)
         else:
             D[:, c] = (lp - l0) / eps
-    rows = np.repeat(np.arange(n), np.diff(pattern.indptr))
-    cols = pattern.indices
-    H = sp.csr_matrix((D[rows, colour[cols]], (rows, cols)), shape=(n, n))
+    rows, cols, src_row, src_col = recovery_index(pattern, colour)
+    H = sp.csr_matrix((D[src_row, src_col], (rows, cols)), shape=(n, n))
     return (0.5 * (H + H.T)).tocsr(), (2 * nc if central else nc + 1)
 
 
