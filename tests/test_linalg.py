@@ -40,7 +40,7 @@ def test_nested_dissection_is_a_permutation_with_less_fill_than_rcm():
     assert _fill(A, p) < 0.5 * _fill(A, rcm)
 
 
-@pytest.mark.parametrize("width", [1, 4, 7])
+@pytest.mark.parametrize("width", [1, 4, 7, 13])
 def test_spd_factor_solves_like_spsolve(width):
     A, v, e = _screened_laplacian(8, seed=1)
     F = SPDFactor(A, nested_dissection_order(v, e))
@@ -51,6 +51,8 @@ def test_spd_factor_solves_like_spsolve(width):
     assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
     x1 = F.solve(b[:, 0])
     assert x1.shape == (A.shape[0],) and np.array_equal(x1, x[:, 0])   # a column's result: its own
+    # whatever group of eight, four or one a column is swept in, its digits are the same
+    assert np.array_equal(np.column_stack([F.solve(b[:, j]) for j in range(width)]), x)
 
 
 def test_ldl_arrays_are_the_factor():

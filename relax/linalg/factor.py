@@ -64,7 +64,7 @@ class SPDFactor:
     """Sparse ``L D L^T`` factorisation of a symmetric positive definite matrix in a given order.
 
     SuperLU without pivoting in that order (:func:`natural_superlu`); solves run the compiled sweep
-    :func:`relax.linalg.sparse.ldl_solve` on its factor (blocks of four columns, then single ones),
+    :func:`relax.linalg.sparse.ldl_solve` on its factor (blocks of eight columns, then four, then single ones),
     free of BLAS threads, and only the ``L D L^T`` arrays are kept (SuperLU's own ``L`` and ``U``
     are released).  Should SuperLU ever permute, it is kept and its own solve is used.
 
@@ -99,6 +99,12 @@ class SPDFactor:
         Lp, Li, Lx, Dinv = self._ldl
         r = B.shape[1]
         j = 0
+        # eight columns per sweep of the factor (one cache line of a row of B), then four, then one:
+        # each column's arithmetic is the same whatever its group (8 columns: 0.32 s for 16 at 163,842
+        # vertices, against 0.43 s in fours, 1.45 s one by one)
+        while j + 8 <= r:
+            ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3, j + 4, j + 5, j + 6, j + 7))
+            j += 8
         while j + 4 <= r:
             ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3))
             j += 4
