@@ -12,7 +12,7 @@ import scipy.sparse.linalg as spl
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from relax.linalg import (SPDFactor, ldl_arrays, ldl_solve, natural_superlu, nested_dissection_order, pcg,
-                          sorted_diagonal_first, spmv)
+                          sorted_diagonal_first, spd_factor_pair, spmv)
 from relax.mesh import geometry as geo
 from relax.mesh.topology import Topology
 from shapes.polyhedra import geodesic_sphere
@@ -53,6 +53,20 @@ def test_spd_factor_solves_like_spsolve(width):
     assert x1.shape == (A.shape[0],) and np.array_equal(x1, x[:, 0])   # a column's result: its own
     # whatever group of eight, four or one a column is swept in, its digits are the same
     assert np.array_equal(np.column_stack([F.solve(b[:, j]) for j in range(width)]), x)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_spd_factor_pair_is_two_factors_digit_for_digit(threads):
+    """The pair factorised side by side (or one after the other) is the two factors computed alone."""
+    A, v, e = _screened_laplacian(8, seed=6)
+    B = (A + 2.0 * sp.identity(A.shape[0])).tocsc()
+    order = nested_dissection_order(v, e)
+    f1, f2 = spd_factor_pair(A, B, order, threads=threads)
+    for f, M in ((f1, A), (f2, B)):
+        alone = SPDFactor(M, order)
+        assert all(np.array_equal(x, y) for x, y in zip(f._ldl, alone._ldl))
+    b = np.random.default_rng(7).standard_normal(A.shape[0])
+    assert np.linalg.norm(B @ f2.solve(b) - b) <= 1e-12 * np.linalg.norm(b)
 
 
 def test_ldl_arrays_are_the_factor():

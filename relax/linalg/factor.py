@@ -8,17 +8,35 @@ which the compiled sweep :func:`relax.linalg.sparse.ldl_solve` applies to blocks
 
 - :func:`natural_superlu`: the SuperLU object of a matrix already in elimination order;
 - :func:`ldl_arrays`: ``(Lp, Li, Lx, Dinv)`` of that factor for the compiled kernels;
-- :class:`SPDFactor`: both for a matrix and an order, with solves of (n,) or (n, r) blocks.
+- :class:`SPDFactor`: both for a matrix and an order, with solves of (n,) or (n, r) blocks;
+- :func:`spd_factor_pair`: two of them in one order, factorised side by side on two threads.
 """
 from __future__ import annotations
 
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
 from .sparse import ldl_solve, sorted_diagonal_first
 
-__all__ = ["SPDFactor", "natural_superlu", "ldl_arrays"]
+__all__ = ["SPDFactor", "spd_factor_pair", "natural_superlu", "ldl_arrays"]
+
+_worker = None
+_worker_lock = threading.Lock()
+
+
+def _factor_thread():
+    """The process's one factorisation thread, made on first use and kept (SuperLU objects are never
+    left to a thread that has exited)."""
+    global _worker
+    with _worker_lock:
+        if _worker is None:
+            _worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spd-factor")
+        return _worker
 
 
 def natural_superlu(A):
@@ -121,3 +139,36 @@ class SPDFactor:
         out = np.empty((self.n, B.shape[1]))
         out[self.order] = B
         return out.reshape(b.shape)
+
+
+def spd_factor_pair(A1, A2, order, threads=None):
+    """``(SPDFactor(A1, order), SPDFactor(A2, order))``, the second factorised on a second thread.
+
+    SuperLU releases the GIL while it factorises (its version 5 is thread-safe), so two
+    factorisations run side by side: 3.3-3.4 s against 5.1-5.6 s one after the other for two
+    screened Laplacians at 163,842 vertices on 2 cores, with the same digits (each factor is computed
+    exactly as alone).  The peak memory is then both factorisations' at once.
+
+    Parameters
+    ----------
+    A1, A2 : (n, n) scipy.sparse matrices, float64
+        Symmetric positive definite.
+    order : (n,) int64
+        Their common elimination order.
+    threads : int, optional
+        Threads allowed (default ``numba.get_num_threads()``: a process held to one thread, e.g. a
+        sweep worker, factorises one after the other).
+
+    Returns
+    -------
+    (SPDFactor, SPDFactor)
+    """
+    threads = numba.get_num_threads() if threads is None else int(threads)
+    if threads < 2:
+        return SPDFactor(A1, order), SPDFactor(A2, order)
+    second = _factor_thread().submit(SPDFactor, A2, order)
+    try:
+        first = SPDFactor(A1, order)
+    finally:
+        f2 = second.result()
+    return first, f2

@@ -43,7 +43,7 @@ import scipy.sparse as sp
 from ..energy.volume import volume_and_gradient
 from ..mesh import geometry as geo
 from ..mesh.base import unique_edges
-from ..linalg.factor import SPDFactor
+from ..linalg.factor import SPDFactor, spd_factor_pair
 from ..linalg.ordering import nested_dissection_order
 
 __all__ = ["BendingMetric", "constraint_basis"]
@@ -160,9 +160,12 @@ class BendingMetric:
         Lf = L[fr][:, fr]
         Mf = sp.diags(self.M[fr])
         self.order = _graph_order(X, f, fr if not fr.all() else None) if order is None else order
-        self._f1 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
         same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
-        self._f2 = self._f1 if same else SPDFactor((Lf + self.alphas[1] * Mf).tocsc(), self.order)
+        if same:
+            self._f1 = self._f2 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
+        else:      # the two factors side by side on two threads (same digits)
+            self._f1, self._f2 = spd_factor_pair((Lf + self.alphas[0] * Mf).tocsc(),
+                                                 (Lf + self.alphas[1] * Mf).tocsc(), self.order)
         self._free_order = np.flatnonzero(fr)[self._f1.order]
         self._M_order = np.ascontiguousarray(self.M[self._free_order])
         self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
