@@ -23,20 +23,21 @@ import scipy.sparse.linalg as spl
 
 from .sparse import ldl_solve, sorted_diagonal_first
 
-__all__ = ["SPDFactor", "spd_factor_pair", "natural_superlu", "ldl_arrays"]
+__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "natural_superlu", "ldl_arrays"]
 
-_worker = None
-_worker_lock = threading.Lock()
+_side = None
+_side_lock = threading.Lock()
 
 
-def _factor_thread():
-    """The process's one factorisation thread, made on first use and kept (SuperLU objects are never
-    left to a thread that has exited)."""
-    global _worker
-    with _worker_lock:
-        if _worker is None:
-            _worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spd-factor")
-        return _worker
+def side_executor():
+    """The process's side threads (two), for work that runs outside the GIL: SuperLU factorisations
+    (:func:`spd_factor_pair`) and sparse solves started ahead of need.  Made on first use and kept for
+    the process's life, so no SuperLU object outlives the thread that made it."""
+    global _side
+    with _side_lock:
+        if _side is None:
+            _side = ThreadPoolExecutor(max_workers=2, thread_name_prefix="relax-side")
+        return _side
 
 
 def natural_superlu(A):
@@ -166,7 +167,7 @@ def spd_factor_pair(A1, A2, order, threads=None):
     threads = numba.get_num_threads() if threads is None else int(threads)
     if threads < 2:
         return SPDFactor(A1, order), SPDFactor(A2, order)
-    second = _factor_thread().submit(SPDFactor, A2, order)
+    second = side_executor().submit(SPDFactor, A2, order)
     try:
         first = SPDFactor(A1, order)
     finally:

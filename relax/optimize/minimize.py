@@ -304,8 +304,11 @@ def _result(run, status, message, seconds):
     P = run.physical()
     kept = {}
     perm = run.record_perm()
+    stress = run.obj.stress_at(P)
+    if stress is None:
+        stress = run.record_stress(P)      # solved ahead, while the certificate ran (Upsilon 0)
     final = record(P, run.faces, run.defects, run.dv, run.params, run.z_wall, keep=kept, perm=perm,
-                   stress=run.obj.stress_at(P), descriptors=run.descriptors(P))
+                   stress=stress, descriptors=run.descriptors(P))
     upk = {"count": len(run.upkeeps), "energy_change": float(sum(r["energy_change"] for r in run.upkeeps)),
            "flips": sum(r["flips"] for r in run.upkeeps), "splits": sum(r["splits"] for r in run.upkeeps),
            "collapses": sum(r["collapses"] for r in run.upkeeps),

@@ -20,6 +20,7 @@ from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import get_num_threads
 
 from ..mesh import geometry as geo
 from ..mesh.descriptors import classify_shape, shape_descriptors
@@ -228,6 +229,7 @@ class Relaxation:
         self.history, self.saddles, self.upkeeps = [], [], []
         self.transitions, self.refinements = [], []
         self.eig_start = None         # (n, b) a warm start's modes: the eigensolver's start block on their mesh
+        self._record_stress = None    # (P, faces, defect vertices, future): the final record's stress, solved ahead
         self.block = None             # (n, b) the last certificate's whole block (the next run's eig_start)
         self._block_k = 0             # how many of its columns are the wanted modes
         self._block_normals = None    # (n, 3) the base normals they are displacements along
@@ -1017,6 +1019,7 @@ class Relaxation:
                                                  f"Hessian was not checked (certify off)")
         free = self.free_mask()
         metric = self.metric_for(free)
+        self._prefetch_record_stress()
         apply, op = self.hessian_operator(metric, free)
         seed = 1000003 * len(self.saddles) + self.ctl.nit
         rec, vectors = certificate(self.physical(), apply, metric, k=o.eigenvalues, margin=o.eig_margin, tol=o.eig_tol,
@@ -1028,6 +1031,44 @@ class Relaxation:
         self.block = vectors.copy()
         self._block_k, self._block_normals = len(rec["eigenvalues"]), self.obj.normals.copy()
         return self._judge_certificate(rec, vectors[:, 0].copy(), free)
+
+    def _prefetch_record_stress(self):
+        """Start the final record's stress solve for the current shape on a side thread.
+
+        Only where the record needs a solve of its own (Υ = 0: E_S is reported, but no evaluation has
+        solved for it, since it is no part of the energy) and the process may use two threads: the
+        solve (2.5 s at 163,842 vertices, mostly SuperLU's factorisation, outside the GIL) then runs
+        while the certificate does.  The record takes it (:meth:`record_stress`) if the run ends at
+        this shape; else it is dropped.  The same call as the record's own, so the same digits.
+        """
+        self._record_stress = None
+        if self.obj.use_stress or self.defects is None or self.dv is None or get_num_threads() < 2:
+            return
+        from ..linalg.factor import side_executor
+        from ..stress.poisson import solve_stress
+
+        P, faces, dv = np.array(self.physical()), self.faces.copy(), np.array(self.dv)
+        perm = self.record_perm()
+        perm = None if perm is None else np.array(perm)
+        fut = side_executor().submit(solve_stress, P, faces, self.defects, dv, perm=perm)
+        self._record_stress = (P, faces, dv, perm, fut)
+
+    def record_stress(self, P):
+        """The StressResult of a record of ``P`` on the current mesh if it was solved ahead
+        (:meth:`_prefetch_record_stress`) for exactly these positions, else None (the record solves)."""
+        pre, self._record_stress = self._record_stress, None
+        if pre is None:
+            return None
+        P0, faces, dv, perm, fut = pre
+        now = self.record_perm()
+        if not (np.array_equal(P0, P) and np.array_equal(faces, self.faces) and np.array_equal(dv, self.dv)
+                and (perm is None) == (now is None) and (perm is None or np.array_equal(perm, now))):
+            fut.cancel()
+            return None
+        try:
+            return fut.result()
+        except Exception:     # the record's own solve meets it again, and reports it as it would have
+            return None
 
     def _judge_certificate(self, rec, mode, free):
         o = self.opt
