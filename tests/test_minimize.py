@@ -105,24 +105,29 @@ def test_icosahedron_relaxes_to_sphere():
     assert combine(terms, Parameters(0.5, 3.0)) == pytest.approx(res.fun, rel=1e-12)
 
 
-def test_the_final_records_stress_is_solved_during_the_certificate_with_the_same_digits(monkeypatch):
+def test_side_threads_solve_the_final_stress_and_colour_the_hessian_with_the_same_digits(monkeypatch):
     """At Υ = 0 the final record's stress solve (E_S is reported, no part of the energy) runs on a side
-    thread while the certificate does when two threads are allowed, on the main thread with one; E_S is
-    the same digit for digit, and the energy of a fresh solve of the returned shape."""
+    thread while the certificate does, and the Hessian's colouring while the shape relaxes, when two
+    threads are allowed; on the main thread with one.  The shape, E_S and the certificate's eigenvalues
+    are the same digit for digit, and E_S is the energy of a fresh solve of the returned shape."""
     import threading
 
     import numba
 
+    import relax.optimize.relaxation as relaxation
     import relax.stress.poisson as poisson
 
     calls = []
-    solve = poisson.solve_stress
+    solve, colouring = poisson.solve_stress, relaxation.hessian_colouring
 
-    def spy(*a, **k):
-        calls.append(threading.current_thread().name)
-        return solve(*a, **k)
+    def spy(fn, what):
+        def inner(*a, **k):
+            calls.append((what, threading.current_thread().name))
+            return fn(*a, **k)
+        return inner
 
-    monkeypatch.setattr(poisson, "solve_stress", spy)
+    monkeypatch.setattr(poisson, "solve_stress", spy(solve, "stress"))
+    monkeypatch.setattr(relaxation, "hessian_colouring", spy(colouring, "colouring"))
     t = make_template("icosahedron", n_vertices=642)
     v, f, defects, dv = t.arrays()
     before = numba.get_num_threads()
@@ -132,14 +137,17 @@ def test_the_final_records_stress_is_solved_during_the_certificate_with_the_same
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
             calls.clear()
             out[threads] = res = relax_droplet(v, f, defects, dv, Parameters(0.5, 3.0), RelaxOptions())
-            assert res.status == "minimum" and len(calls) == 1
+            assert res.status == "minimum"
+            assert sorted(w for w, _ in calls) == ["colouring", "stress"]
             side = threads == 2 and numba.config.NUMBA_NUM_THREADS >= 2
-            assert calls[0].startswith("relax-side") if side else calls[0] == threading.main_thread().name
+            main = threading.main_thread().name
+            assert all(name.startswith("relax-side") if side else name == main for _, name in calls)
     finally:
         numba.set_num_threads(before)
     one, two = out[1], out[2]
-    # the same shape, the same stress (the energy's sums follow the thread count: equal to rounding)
+    # the same shape, stress and eigenvalues (the energy's sums follow the thread count: equal to rounding)
     assert np.array_equal(one.x, two.x) and one.final["E_S"] == two.final["E_S"]
+    assert one.stability["eigenvalues"] == two.stability["eigenvalues"]
     assert two.stress.energy == two.final["E_S"]
     fresh = solve(two.x, two.faces, defects, two.defect_vertices)
     assert two.final["E_S"] == pytest.approx(fresh.energy, rel=1e-12)

@@ -129,7 +129,7 @@ def gradient_difference(grad, u, v, edge, warm=None, g0=None):
     return (gp - gm) / (2.0 * s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _distance4_degree(indptr, indices):
     """Vertices within two steps of the 2-ring pattern ``(indptr, indices)`` (itself included), per vertex:
     the row counts of the pattern's square, without forming it."""
@@ -149,7 +149,7 @@ def _distance4_degree(indptr, indices):
     return deg
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _distance4_colour(indptr, indices, order):
     """Greedy colouring in ``order``: each vertex takes the smallest colour that no vertex within two steps
     of the 2-ring pattern ``(indptr, indices)`` has."""
@@ -171,7 +171,7 @@ def _distance4_colour(indptr, indices, order):
     return colour
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _star_colour(indptr, indices, order, max_colours):
     """Greedy star colouring of the graph ``(indptr, indices)`` (self loops ignored) in ``order``.
 
@@ -238,6 +238,9 @@ def hessian_colouring(faces, n, kind="star"):
     colour : (n,) int64
         Greedy, the vertices with the most neighbours within four edges first (the square of the
         pattern is never formed: 0.27 s at 40,962 vertices).
+
+    Its kernels and sparse products run outside the GIL: the relaxer computes it on a side thread
+    while it relaxes (:class:`relax.optimize.relaxation.Relaxation`).
     """
     if kind not in ("star", "distance4"):
         raise ValueError(f"kind must be 'star' or 'distance4', got {kind!r}")

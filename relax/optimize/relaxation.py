@@ -230,6 +230,7 @@ class Relaxation:
         self.transitions, self.refinements = [], []
         self.eig_start = None         # (n, b) a warm start's modes: the eigensolver's start block on their mesh
         self._record_stress = None    # (P, faces, defect vertices, future): the final record's stress, solved ahead
+        self._colouring_pending = None    # (mesh key, future): the Hessian colouring of the mesh, computed ahead
         self.block = None             # (n, b) the last certificate's whole block (the next run's eig_start)
         self._block_k = 0             # how many of its columns are the wanted modes
         self._block_normals = None    # (n, 3) the base normals they are displacements along
@@ -306,6 +307,7 @@ class Relaxation:
             self._order = None
             self._colouring = None
             self.eig_start = None
+            self._prefetch_colouring(len(base))
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
                                     phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
         if self.opt.refine:
@@ -980,7 +982,11 @@ class Relaxation:
         Mi = np.where(free, 1.0 / metric.M, 0.0)
         p = float(np.sum(Mi * a * gn) / np.sum(Mi * a * a))
         if self._colouring is None:
-            self._colouring = hessian_colouring(self.faces, len(P))
+            pending, self._colouring_pending = self._colouring_pending, None
+            if pending is not None and pending[0] == self._mesh_key:
+                self._colouring = pending[1].result()
+            else:
+                self._colouring = hessian_colouring(self.faces, len(P))
         pattern, colour = self._colouring
         H, calls = assemble_geometric_hessian(P, self.faces, obj.normals, (w["E_W"], w["E_H"], w["E_C"], w["E_G"]),
                                               p, pattern, colour, z_wall=obj.z_wall, edge=self.edge0,
@@ -1031,6 +1037,18 @@ class Relaxation:
         self.block = vectors.copy()
         self._block_k, self._block_normals = len(rec["eigenvalues"]), self.obj.normals.copy()
         return self._judge_certificate(rec, vectors[:, 0].copy(), free)
+
+    def _prefetch_colouring(self, n):
+        """Start the Hessian colouring of a new mesh on a side thread (certificates on, two threads
+        allowed): it runs outside the GIL while the metric is factorised and the shape relaxes (0.6 s at
+        163,842 vertices), and the first certificate on the mesh takes it (:meth:`hessian_operator`)."""
+        self._colouring_pending = None
+        if not self.opt.certify or get_num_threads() < 2:
+            return
+        from ..linalg.factor import side_executor
+
+        faces = self.faces.copy()
+        self._colouring_pending = (self._mesh_key, side_executor().submit(hessian_colouring, faces, n))
 
     def _prefetch_record_stress(self):
         """Start the final record's stress solve for the current shape on a side thread.
