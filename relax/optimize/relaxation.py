@@ -1025,8 +1025,9 @@ class Relaxation:
                                                  f"Hessian was not checked (certify off)")
         free = self.free_mask()
         metric = self.metric_for(free)
-        self._prefetch_record_stress()
         apply, op = self.hessian_operator(metric, free)
+        # after the assembly (both cores' work): the eigensolver's sweeps are one thread's
+        self._prefetch_record_stress()
         seed = 1000003 * len(self.saddles) + self.ctl.nit
         rec, vectors = certificate(self.physical(), apply, metric, k=o.eigenvalues, margin=o.eig_margin, tol=o.eig_tol,
                                    maxiter=o.eig_maxiter, seed=seed, decide=o.eig_decide, start=self.eig_start)
@@ -1056,7 +1057,8 @@ class Relaxation:
         Only where the record needs a solve of its own (Υ = 0: E_S is reported, but no evaluation has
         solved for it, since it is no part of the energy) and the process may use two threads: the
         solve (2.5 s at 163,842 vertices, mostly SuperLU's factorisation, outside the GIL) then runs
-        while the certificate does.  The record takes it (:meth:`record_stress`) if the run ends at
+        while the certificate's eigensolver does (one thread's work; started after the Hessian's
+        assembly, which keeps both cores busy).  The record takes it (:meth:`record_stress`) if the run ends at
         this shape; else it is dropped.  The same call as the record's own, so the same digits.
         """
         self._record_stress = None
