@@ -69,6 +69,38 @@ def test_spd_factor_pair_is_two_factors_digit_for_digit(threads):
     assert np.linalg.norm(B @ f2.solve(b) - b) <= 1e-12 * np.linalg.norm(b)
 
 
+def test_a_split_block_solve_keeps_each_columns_digits(monkeypatch):
+    """A block big enough is swept by two threads (its columns split), and every column's result is the
+    one it has alone."""
+    import threading
+
+    import numba
+
+    import relax.linalg.factor as factor
+
+    A, v, e = _screened_laplacian(32, seed=8)                 # 10,242 rows x 13 columns: split
+    F = SPDFactor(A, nested_dissection_order(v, e))
+    b = np.random.default_rng(9).standard_normal((A.shape[0], 13))
+    assert b.size >= factor.SPLIT_MIN
+    names = []
+    sweep = factor._sweep
+
+    def spy(ldl, B, lo, hi):
+        names.append((lo, hi, threading.current_thread().name))
+        return sweep(ldl, B, lo, hi)
+
+    monkeypatch.setattr(factor, "_sweep", spy)
+    x = F.solve(b)
+    if numba.get_num_threads() >= 2:
+        assert sorted(names)[0][:2] == (0, 8) and sorted(names)[1][:2] == (8, 13)
+        assert {n.startswith("relax-side") for _, _, n in names} == {False, True}
+    names.clear()
+    assert np.array_equal(np.column_stack([F.solve(b[:, j]) for j in range(13)]), x)
+    assert all(n == threading.main_thread().name for _, _, n in names)
+    ref = spl.spsolve(A, b)
+    assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
+
+
 def test_ldl_arrays_are_the_factor():
     A, v, e = _screened_laplacian(4, seed=3)
     order = nested_dissection_order(v, e, leaf=8)

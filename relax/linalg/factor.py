@@ -79,6 +79,25 @@ def ldl_arrays(lu):
             np.ascontiguousarray(1.0 / lu.U.diagonal(), dtype=np.float64))
 
 
+#: entries (rows x columns) from which a block's solve is split between two threads
+SPLIT_MIN = 100_000
+
+
+def _sweep(ldl, B, lo, hi):
+    """Columns ``lo .. hi-1`` of ``B`` through the factor ``ldl``: eights, then fours, then ones."""
+    Lp, Li, Lx, Dinv = ldl
+    j = lo
+    while j + 8 <= hi:
+        ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3, j + 4, j + 5, j + 6, j + 7))
+        j += 8
+    while j + 4 <= hi:
+        ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3))
+        j += 4
+    while j < hi:
+        ldl_solve(Lp, Li, Lx, Dinv, B, (j,))
+        j += 1
+
+
 class SPDFactor:
     """Sparse ``L D L^T`` factorisation of a symmetric positive definite matrix in a given order.
 
@@ -111,25 +130,29 @@ class SPDFactor:
         self.lu = lu if self._ldl is None else None
 
     def solve_ordered(self, B):
-        """``B <- Aₚ⁻¹ B`` in place for an (n, r) C-contiguous float64 block already in elimination order."""
+        """``B <- Aₚ⁻¹ B`` in place for an (n, r) C-contiguous float64 block already in elimination order.
+
+        Eight columns per sweep of the factor (one cache line of a row of ``B``), then four, then one
+        (8 columns: 0.32 s for 16 at 163,842 vertices, against 0.43 s in fours, 1.45 s one by one).
+        A block of four columns or more and at least :data:`SPLIT_MIN` entries, solved from the main
+        thread of a process allowed two, is split in two: the second part is swept on a side thread
+        at the same time (the sweep runs outside the GIL).  Each column's arithmetic is the same
+        whatever its group and thread, so are its digits.
+        """
         if self._ldl is None:
             B[...] = self.lu.solve(B)
             return B
-        Lp, Li, Lx, Dinv = self._ldl
         r = B.shape[1]
-        j = 0
-        # eight columns per sweep of the factor (one cache line of a row of B), then four, then one:
-        # each column's arithmetic is the same whatever its group (8 columns: 0.32 s for 16 at 163,842
-        # vertices, against 0.43 s in fours, 1.45 s one by one)
-        while j + 8 <= r:
-            ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3, j + 4, j + 5, j + 6, j + 7))
-            j += 8
-        while j + 4 <= r:
-            ldl_solve(Lp, Li, Lx, Dinv, B, (j, j + 1, j + 2, j + 3))
-            j += 4
-        while j < r:
-            ldl_solve(Lp, Li, Lx, Dinv, B, (j,))
-            j += 1
+        h = min(r, 4 * ((r + 7) // 8))        # the first part: about half, in whole fours
+        if (h < r and B.shape[0] * r >= SPLIT_MIN and numba.get_num_threads() >= 2
+                and threading.current_thread() is threading.main_thread()):
+            second = side_executor().submit(_sweep, self._ldl, B, h, r)
+            try:
+                _sweep(self._ldl, B, 0, h)
+            finally:
+                second.result()
+        else:
+            _sweep(self._ldl, B, 0, r)
         return B
 
     def solve(self, b):

@@ -65,14 +65,14 @@ def sorted_diagonal_first(Lp, Li):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ldl_solve(Lp, Li, Lx, Dinv, B, cols):
     """In place ``B[:, cols] <- (L D L^T)^-1 B[:, cols]`` for an (N, w) block ``B``.
 
     ``L`` is unit lower triangular in CSC form with the diagonal stored first in each column (it
     is skipped); ``Dinv`` is ``1 / diag(D)``.  Forward substitution scatters column ``j`` of
     ``L`` (rows below ``j``), the backward one gathers it, for all the columns in one sweep of
-    the factor.
+    the factor.  Runs outside the GIL: two threads may sweep disjoint columns of one ``B``.
     """
     N = B.shape[0]
     r = len(cols)
