@@ -61,6 +61,10 @@ one, and the ratio against a baseline measured in the same run:
 - ``metric_backends``: the whole icosahedron -> sphere relaxation (r 0.5, Gamma 3) at 40,962
   vertices with the bending metric factorised by ours and by cholespy (an adapter in
   scripts/linalg_bench.py), interleaved in one process: time ratio, energy and lambda_min differences.
+- ``c2f_vs_evolver``: the scaling case's coarse-to-fine process (from 642) and Surface Evolver's
+  coarse-to-fine + hessian_seek at 40,962 and 163,842 vertices in alternating pairs
+  (min(3, --repeat) each): medians, and the median of the pairwise ratios (the machine's speed
+  drifts by tens of per cent over minutes, so one run of each is not a ratio).  Target 0.15.
 - ``render``: ``relax.viz.render.render_field`` of H on the 2,562-vertex template in fresh
   processes: the first picture of each (pyvista import, plotter, GL context; target <= 2 s) and
   the later ones (median; target <= 0.4 s), and any VTK warning printed.
@@ -888,6 +892,45 @@ def case_scaling(repeat):
             "rows": rows, "slope": slope, "slope_coarse_to_fine": slope_c2f, "notes": notes}
 
 
+def case_c2f_vs_evolver(repeat):
+    """Coarse to fine from 642 (icosahedron -> sphere, r 0.5, Gamma 3) against Surface Evolver's
+    coarse-to-fine + hessian_seek at 40,962 and 163,842 vertices, in alternating pairs."""
+    from relax.workflows.evolver import evolver_available, refined_vertex_count, run_evolver
+    from shapes.templates import make_template
+
+    if not evolver_available():
+        raise SystemExit("c2f_vs_evolver needs Surface Evolver (apt-get install evolver-nox)")
+    pairs = max(1, min(repeat, 3))
+    t = make_template("icosahedron", n_vertices=642)
+    v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="bench_c2f_evo_") as tmp:
+        _scaling_run(Path(tmp) / "warm", 2562, 0.0, start=642)     # compile caches warm, not timed
+        for n in (40962, 163842):
+            k = next(k for k in range(8) if refined_vertex_count(642, k) >= n)
+            ours, evo, peak, status = [], [], [], []
+            for i in range(pairs):
+                wall, rss, summ = _scaling_run(Path(tmp) / f"c2f_{n}_{i}", n, 0.0, start=642)
+                ours.append(wall)
+                peak.append(rss)
+                status.append(summ["status"])
+                evo.append(run_evolver(v, f, 0.5, 3.0, refinements=k, timeout=600.0)["seconds"])
+            out[n] = {"ours": _summary_stats(ours), "evolver": _summary_stats(evo), "ours_s": ours, "evolver_s": evo,
+                      "pairwise_ratio_median": statistics.median(a / b for a, b in zip(ours, evo)),
+                      "peak_MB": max(peak), "statuses": status}
+    big = out[163842]
+    notes = [f"{n}: ours {r['ours']['median_s']:.1f} s (runs {', '.join(f'{x:.1f}' for x in r['ours_s'])}), Evolver "
+             f"{r['evolver']['median_s']:.1f} s (runs {', '.join(f'{x:.1f}' for x in r['evolver_s'])}); ratio of the "
+             f"medians {r['ours']['median_s'] / r['evolver']['median_s']:.3f}, median of the pairwise ratios "
+             f"{r['pairwise_ratio_median']:.3f} (target 0.15); peak {r['peak_MB']:.0f} MB; {', '.join(r['statuses'])}"
+             for n, r in out.items()]
+    return {"case": "c2f_vs_evolver", "what": "whole relax_shape.py process, coarse to fine from 642 (no picture), "
+            "against Surface Evolver's coarse-to-fine + hessian_seek, alternating pairs, at 40,962 and 163,842",
+            "ours": big["ours"], "baseline": big["evolver"], "baseline_what": "Surface Evolver, same problem, same run",
+            "ratio": big["evolver"]["median_s"] / big["ours"]["median_s"], "target_ratio_vs_evolver": 0.15,
+            "detail": {str(n): r for n, r in out.items()}, "notes": notes}
+
+
 def case_continuation(repeat):
     """A continuation step at 10,242 vertices on the Upsilon 4 sphere branch at r 10 (corrector + certificate)
     against a cold relaxation of the icosahedron template at the same point; a 40-step branch."""
@@ -930,7 +973,8 @@ CASES = {"stress22k": case_stress22k, "geometric10k": case_geometric10k, "stretc
          "descriptors": case_descriptors, "vtu": case_vtu,
          "process2562": case_process2562, "process10242": case_process10242,
          "factorisations": case_factorisations, "linalg_scaling": case_linalg_scaling,
-         "metric_backends": case_metric_backends, "scaling": case_scaling, "continuation": case_continuation}
+         "metric_backends": case_metric_backends, "scaling": case_scaling, "c2f_vs_evolver": case_c2f_vs_evolver,
+         "continuation": case_continuation}
 
 
 def format_table(rows):
