@@ -229,7 +229,7 @@ class Relaxation:
         self.history, self.saddles, self.upkeeps = [], [], []
         self.transitions, self.refinements = [], []
         self.eig_start = None         # (n, b) a warm start's modes: the eigensolver's start block on their mesh
-        self._record_stress = None    # (P, faces, defect vertices, future): the final record's stress, solved ahead
+        self._record_stress = None    # (P, faces, defect vertices, order, future): the final record's stress, ahead
         self._colouring_pending = None    # (mesh key, future): the Hessian colouring of the mesh, computed ahead
         self.block = None             # (n, b) the last certificate's whole block (the next run's eig_start)
         self._block_k = 0             # how many of its columns are the wanted modes
@@ -1058,8 +1058,9 @@ class Relaxation:
         solved for it, since it is no part of the energy) and the process may use two threads: the
         solve (2.5 s at 163,842 vertices, mostly SuperLU's factorisation, outside the GIL) then runs
         while the certificate's eigensolver does (one thread's work; started after the Hessian's
-        assembly, which keeps both cores busy).  The record takes it (:meth:`record_stress`) if the run ends at
-        this shape; else it is dropped.  The same call as the record's own, so the same digits.
+        assembly, which keeps both cores busy).  The record takes it (:meth:`record_stress`) if the
+        run ends at this shape; else it is dropped.  The same call as the record's own, so the same
+        digits.
         """
         self._record_stress = None
         if self.obj.use_stress or self.defects is None or self.dv is None or get_num_threads() < 2:
