@@ -226,8 +226,8 @@ def hessian_colouring(faces, n, kind="star"):
     n : int
         Vertex count.
     kind : {"star", "distance4"}
-        ``"star"`` (default): a star colouring of the pattern's graph (:func:`_star_colour`), about
-        half the colours of ``"distance4"``; every entry of the symmetric Hessian is still read off
+        ``"star"`` (default): a star colouring of the pattern's graph (:func:`_star_colour`), 28-29
+        colours against the 35-37 of ``"distance4"`` on these meshes; every entry of the symmetric Hessian is still read off
         one compressed column directly (:func:`recovery_index`).  ``"distance4"``: two vertices of
         one colour are more than four edges apart (no two share a row of the pattern).
 
