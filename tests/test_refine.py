@@ -169,6 +169,23 @@ def test_uniform_refine_counts_and_indices(template):
     assert r.H_edge_after < 0.75 * r.H_edge_before
 
 
+def test_prolong_uniform_is_the_plain_midpoint_subdivision(template):
+    """Carried over, the coordinates themselves give the plain-midpoint subdivision's vertices exactly (a
+    linear function is interpolated exactly), row by row for (n, k) values, and each new value lies on its
+    edge's segment; bad faces are refused by name."""
+    name, v, f, d = template
+    plain = rf.uniform_refine(v, f, d, keep_volume=False, smooth=False)
+    np.testing.assert_array_equal(rf.prolong_uniform(v, f), plain.vertices)
+    g = np.random.default_rng(3).standard_normal(len(v))
+    pg = rf.prolong_uniform(g, f)
+    assert pg.shape == (4 * len(v) - 6,)
+    np.testing.assert_array_equal(pg[:len(v)], g)
+    E = unique_edges(f)[0]
+    np.testing.assert_allclose(pg[len(v):], 0.5 * (g[E[:, 0]] + g[E[:, 1]]), rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="faces"):
+        rf.prolong_uniform(g[:10], f)
+
+
 def test_uniform_refine_keeps_volume(template):
     name, v, f, d = template
     r = rf.uniform_refine(v, f, d)

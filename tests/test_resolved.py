@@ -51,6 +51,33 @@ def test_sphere_like_order_is_the_measured_one(sphere_row):
     assert p == pytest.approx(ORDERS["sphere-like"], abs=0.25), (name, e_c, e_f)
 
 
+@pytest.mark.parametrize("name", ["sphere", "icosahedron"])
+def test_the_fine_level_eigensolver_starts_from_the_coarse_modes(name):
+    """The coarse level's block carried onto its subdivision (subdivided_modes) starts the fine level's
+    eigensolver: the same lowest eigenvalue (within the two residual bounds, both near the sphere's 19 of
+    SPEC section 6), in fewer iterations and Hessian products than a random start; the shape and energy are
+    the same to the last digit (the start only changes the certificate)."""
+    from relax.optimize import relax_droplet, subdivide_result, subdivided_modes
+    from shapes.templates import make_template
+
+    v, f, d, dv = make_template(name, n_vertices=642).arrays()
+    rc = relax_droplet(v, f, d, dv, SPHERE_POINT)
+    modes = subdivided_modes(rc)
+    assert modes.shape == (2562, rc.warm.modes.shape[1])
+    V, F, dvf = subdivide_result(rc, d)
+    cold = relax_droplet(V, F, d, dvf, SPHERE_POINT)
+    warm = relax_droplet(V, F, d, dvf, SPHERE_POINT, modes=modes)
+    assert cold.status == warm.status == "minimum"
+    a, b = cold.stability, warm.stability
+    assert abs(a["lambda_min"] - b["lambda_min"]) <= a["residuals"][0] + b["residuals"][0]
+    assert a["lambda_min"] == pytest.approx(19.0, rel=0.02)
+    assert b["iterations"] < a["iterations"]
+    assert warm.work["hessian_vector_products"]["eigen"] < cold.work["hessian_vector_products"]["eigen"]
+    np.testing.assert_array_equal(warm.x, cold.x)
+    assert warm.fun == cold.fun
+    assert subdivided_modes(cold) is not None and subdivided_modes(warm).shape[0] == 4 * 2562 - 6
+
+
 @pytest.mark.parametrize("kw, match", [
     (dict(vertices=0), "vertices"),
     (dict(max_vertices=True), "max_vertices"),

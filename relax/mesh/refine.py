@@ -69,6 +69,7 @@ __all__ = [
     "smooth_midpoints",
     "split_edges",
     "uniform_refine",
+    "prolong_uniform",
     "coarsen_flat",
     "restore_volume",
     "refine_adaptive",
@@ -552,6 +553,32 @@ def uniform_refine(vertices, faces, protected=None, *, smooth=True, keep_volume=
     return _finish(V0, F0, V, F, prot.copy(), np.arange(len(V0), dtype=np.int64),
                    (len(uniq), 0, nf), 1, target, before, keep_volume, wall_z,
                    "uniform 1-to-4 refinement: {n} vertices, H_edge {after:.3g}")
+
+
+def prolong_uniform(values, faces):
+    """Vertex values carried onto :func:`uniform_refine`'s mesh: linear interpolation on the input.
+
+    Old vertices keep their values; each new vertex (one per edge, in the same order as
+    :func:`uniform_refine` appends them) takes the mean of its edge's two.
+
+    Parameters
+    ----------
+    values : (n,) or (n, k) float64
+        One value (or row of ``k``) per input vertex.
+    faces : (m, 3) int64
+        The input mesh's faces (the mesh :func:`uniform_refine` was given).
+
+    Returns
+    -------
+    (n + e,) or (n + e, k) float64
+        ``e`` the number of edges: ``4 n - 6`` rows on a closed genus-0 surface.
+    """
+    X = np.asarray(values, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    if F.ndim != 2 or F.shape[1] != 3 or (F.size and (F.min() < 0 or F.max() >= len(X))):
+        raise ValueError(f"faces must be (m, 3) indices into the {len(X)} values, got shape {F.shape}")
+    E, _ = _edges(F, len(X))
+    return np.concatenate([X, 0.5 * (X[E[:, 0]] + X[E[:, 1]])])
 
 
 # ----------------------------------------------------------------------------

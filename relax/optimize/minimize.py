@@ -229,7 +229,7 @@ class RelaxResult:
 
 
 def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters, options=None,
-                  *, state=None, callback=None, phi=None, warm=None):
+                  *, state=None, callback=None, phi=None, warm=None, modes=None):
     """Relax a droplet to a certified local minimum (or a named status); see the module docstring.
 
     Parameters
@@ -254,6 +254,11 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
     warm : WarmStart, optional
         Factorisations of an earlier run on the same mesh (``RelaxResult.warm``), reused
         when ``faces`` and the defects match (else ignored).
+    modes : (n, j) float64, optional
+        Start vectors (normal displacements) for the eigensolver of the first certificates on the
+        start mesh, e.g. a coarse level's block carried onto its subdivision
+        (:func:`subdivided_modes`); ignored once the mesh changes, and by a ``warm`` start with
+        modes of its own.
 
     Returns
     -------
@@ -279,7 +284,7 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
     t0 = time.perf_counter()
     run = Relaxation(defects, params, options, phi=phi)
     if state is None:
-        run.start(vertices, faces, defect_vertices, warm=warm)
+        run.start(vertices, faces, defect_vertices, warm=warm, modes=modes)
     else:
         run.restore(state)
 
@@ -384,6 +389,21 @@ def subdivide_result(res, defects, options=None, *, wall=False):
     if o.resnap_sinks and defects is not None and dv is not None:
         dv = resnap_sinks(defects, ur.vertices, ur.faces, dv)
     return ur.vertices, ur.faces, dv
+
+
+def subdivided_modes(res):
+    """The last certificate's block of ``res`` carried onto its :func:`subdivide_result` mesh.
+
+    Linear interpolation (:func:`relax.mesh.refine.prolong_uniform`): a start for the fine level's
+    eigensolver (``relax_droplet(..., modes=...)``), which then needs a few iterations where a random
+    start needs tens.  None when ``res`` has no block on its final mesh.
+    """
+    from ..mesh.refine import prolong_uniform
+
+    w = getattr(res, "warm", None)
+    if w is None or w.modes is None or len(w.modes) != len(res.x):
+        return None
+    return prolong_uniform(w.modes, res.faces)
 
 
 @dataclass

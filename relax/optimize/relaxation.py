@@ -254,8 +254,9 @@ class Relaxation:
             return None
         return self.block[:, :self._block_k], self._block_normals
 
-    def start(self, vertices, faces, defect_vertices, warm=None):
-        """Begin at ``vertices`` (their volume is held); ``warm``: factorisations of the same mesh to reuse."""
+    def start(self, vertices, faces, defect_vertices, warm=None, modes=None):
+        """Begin at ``vertices`` (their volume is held); ``warm``: factorisations of the same mesh to reuse;
+        ``modes``: the eigensolver's start vectors on this mesh (when the start needs no refinement)."""
         f = np.array(faces, dtype=np.int64)   # own, writable copies (the kernels' one specialisation)
         X = np.array(vertices, dtype=np.float64)
         self.dv = None if defect_vertices is None else np.asarray(defect_vertices, np.int64).copy()
@@ -274,6 +275,9 @@ class Relaxation:
                 self.eig_start = np.array(warm.modes, dtype=np.float64)
         self._set_mesh_scales(X, f)
         self._build(X, stress_solver=solver)
+        if modes is not None and self.eig_start is None and len(modes) == len(X) \
+                and np.array_equal(f, np.asarray(faces)):     # the start mesh, not refined on the way
+            self.eig_start = np.array(modes, dtype=np.float64).reshape(len(X), -1)
         self.lstate = new_state(self.obj, self.obj.project(self.obj.initial_u()))
         self.work.nfev += 1
         # the start's record: its stress is the first evaluation's (no second solve)

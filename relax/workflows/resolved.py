@@ -37,7 +37,7 @@ from dataclasses import replace
 
 from ..energy.total import TERMS, Parameters
 from ..mesh.defects import resnap_sinks
-from ..optimize import RelaxOptions, relax_droplet, subdivide_result
+from ..optimize import RelaxOptions, relax_droplet, subdivide_result, subdivided_modes
 from ..options.resolve import ResolveOptions
 
 __all__ = ["ResolveOptions", "ORDERS", "resolved_minimum", "extrapolate", "resnap_sinks", "ROW_KEYS"]
@@ -148,8 +148,9 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
         row["seconds"] = time.perf_counter() - t0
         return row
     V, F, dv_fine = subdivide_result(rc, defects, ro, wall=wall)
-    rf = relax_droplet(V, F, defects, dv_fine, params,
-                      replace(ro, max_vertices=o.max_vertices, regrade=False))   # a uniform subdivision stays one
+    # a uniform subdivision stays one; the eigensolver starts from the coarse modes carried over
+    rf = relax_droplet(V, F, defects, dv_fine, params, replace(ro, max_vertices=o.max_vertices, regrade=False),
+                       modes=subdivided_modes(rc))
     _fine_row(row, rc, rf)
     row["seconds"] = time.perf_counter() - t0
     return row
