@@ -50,18 +50,20 @@ __all__ = ["BendingMetric", "constraint_basis"]
 
 #: a rotation whose normal part has less than this fraction of the rigid rotation's M-norm is dropped
 ROTATION_CUTOFF = 0.1
+#: nested-dissection leaf size of the metric's elimination order
+LEAF = 64
 
 
 def _graph_order(vertices, faces, keep=None):
     """Nested-dissection order of the vertex graph of ``faces`` (of the ``keep`` vertices only, if given)."""
     edges = unique_edges(faces)[0]
     if keep is None:
-        return nested_dissection_order(vertices, edges, leaf=64)
+        return nested_dissection_order(vertices, edges, leaf=LEAF)
     idx = -np.ones(len(vertices), np.int64)
     idx[keep] = np.arange(int(keep.sum()))
     e = idx[edges]
     e = e[(e[:, 0] >= 0) & (e[:, 1] >= 0)]
-    return nested_dissection_order(vertices[keep], e, leaf=64)
+    return nested_dissection_order(vertices[keep], e, leaf=LEAF)
 
 
 def constraint_basis(vertices, faces, normals, areas, free, wall, volume=True):

@@ -312,6 +312,8 @@ class Relaxation:
             self._colouring = None
             self.eig_start = None
             self._prefetch_colouring(len(base))
+            if stress_state is None:
+                stress_solver = self._new_stress_solver(base)
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
                                     phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
         if self.opt.refine:
@@ -321,6 +323,21 @@ class Relaxation:
                                     wall=self.obj.wall, stretching=self.obj.use_stress, order=self._order)
         self._order = self.metric.order
         self._metric_free = None
+
+    def _new_stress_solver(self, base):
+        """A new mesh's stress solver (None without stretching) with the metric's order taken from the same
+        dissection (:func:`relax.linalg.ordering.nested_dissection_orders`: the same two orders as two
+        dissections, at the cost of one)."""
+        if not (self.params.upsilon > 0 and self.defects is not None):
+            return None
+        from ..energy.stretching import LEAF
+        from ..linalg.ordering import nested_dissection_orders
+        from ..stress.poisson import StressSolver
+        from .metric import LEAF as METRIC_LEAF
+
+        X = np.ascontiguousarray(base, dtype=np.float64)
+        perm, self._order = nested_dissection_orders(X, self._edges(self.faces), LEAF, METRIC_LEAF)
+        return StressSolver(X, self.faces, self.defects, self.dv, leaf=LEAF, perm=perm)
 
     def lbfgs_options(self):
         return LBFGSOptions(memory=self.opt.memory, gtol=self.opt.gtol, max_iter=self.opt.max_iter,
