@@ -12,6 +12,7 @@ import scipy.sparse.linalg as spl
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from relax.linalg import (SPDFactor, ldl_arrays, ldl_solve, natural_superlu, nested_dissection_order, pcg,
+                          nested_dissection_orders,
                           sorted_diagonal_first, spd_factor_pair, spmv)
 from relax.mesh import geometry as geo
 from relax.mesh.topology import Topology
@@ -38,6 +39,25 @@ def test_nested_dissection_is_a_permutation_with_less_fill_than_rcm():
     rcm = reverse_cuthill_mckee(sp.csr_matrix(A), symmetric_mode=True).astype(np.int64)
     # on a surface, separators of O(sqrt n): O(n log n) fill against the band's O(n^1.5)
     assert _fill(A, p) < 0.5 * _fill(A, rcm)
+
+
+@pytest.mark.parametrize("frequency, leaves", [(8, (16, 64)), (32, (16, 64)), (32, (8, 200)), (8, (64, 64))])
+def test_two_leaf_dissection_is_the_two_dissections(frequency, leaves):
+    """nested_dissection_orders gives exactly the orders of two separate dissections (a jittered sphere, and a
+    random graph whose parts may have no edges); leaf > coarse_leaf is refused."""
+    _, v, e = _screened_laplacian(frequency, seed=3)
+    a, b = nested_dissection_orders(v, e, *leaves)
+    assert np.array_equal(a, nested_dissection_order(v, e, leaf=leaves[0]))
+    assert np.array_equal(b, nested_dissection_order(v, e, leaf=leaves[1]))
+    rng = np.random.default_rng(4)
+    w = rng.standard_normal((3000, 3))
+    g = np.unique(np.sort(rng.integers(0, 3000, (4000, 2)), axis=1), axis=0)
+    g = g[g[:, 0] != g[:, 1]]
+    a, b = nested_dissection_orders(w, g, *leaves)
+    assert np.array_equal(a, nested_dissection_order(w, g, leaf=leaves[0]))
+    assert np.array_equal(b, nested_dissection_order(w, g, leaf=leaves[1]))
+    with pytest.raises(ValueError, match="leaf"):
+        nested_dissection_orders(v, e, 64, 16)
 
 
 @pytest.mark.parametrize("width", [1, 4, 7, 13])
