@@ -23,7 +23,8 @@ import scipy.sparse.linalg as spl
 
 from .sparse import ldl_solve, sorted_diagonal_first
 
-__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "natural_superlu", "ldl_arrays"]
+__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "side_threads_allowed", "side_by_side", "natural_superlu",
+           "ldl_arrays"]
 
 _side = None
 _side_lock = threading.Lock()
@@ -38,6 +39,23 @@ def side_executor():
         if _side is None:
             _side = ThreadPoolExecutor(max_workers=2, thread_name_prefix="relax-side")
         return _side
+
+
+def side_threads_allowed():
+    """Whether this process may put work on a side thread: numba allows it two threads or more (a sweep
+    worker, held to one, never does; its rows then do not depend on the side threads)."""
+    return numba.get_num_threads() >= 2
+
+
+def side_by_side(main, side):
+    """``(main(), side())`` with ``side()`` run on a side thread (:func:`side_executor`) while ``main()``
+    runs on this one; the side's work is waited for even when ``main()`` raises."""
+    fut = side_executor().submit(side)
+    try:
+        a = main()
+    finally:
+        b = fut.result()
+    return a, b
 
 
 def natural_superlu(A):
@@ -144,13 +162,9 @@ class SPDFactor:
             return B
         r = B.shape[1]
         h = min(r, 4 * ((r + 7) // 8))        # the first part: about half, in whole fours
-        if (h < r and B.shape[0] * r >= SPLIT_MIN and numba.get_num_threads() >= 2
+        if (h < r and B.shape[0] * r >= SPLIT_MIN and side_threads_allowed()
                 and threading.current_thread() is threading.main_thread()):
-            second = side_executor().submit(_sweep, self._ldl, B, h, r)
-            try:
-                _sweep(self._ldl, B, 0, h)
-            finally:
-                second.result()
+            side_by_side(lambda: _sweep(self._ldl, B, 0, h), lambda: _sweep(self._ldl, B, h, r))
         else:
             _sweep(self._ldl, B, 0, r)
         return B
@@ -180,19 +194,13 @@ def spd_factor_pair(A1, A2, order, threads=None):
     order : (n,) int64
         Their common elimination order.
     threads : int, optional
-        Threads allowed (default ``numba.get_num_threads()``: a process held to one thread, e.g. a
+        Threads allowed (default: two when :func:`side_threads_allowed`; a process held to one thread, e.g. a
         sweep worker, factorises one after the other).
 
     Returns
     -------
     (SPDFactor, SPDFactor)
     """
-    threads = numba.get_num_threads() if threads is None else int(threads)
-    if threads < 2:
+    if not (side_threads_allowed() if threads is None else int(threads) >= 2):
         return SPDFactor(A1, order), SPDFactor(A2, order)
-    second = side_executor().submit(SPDFactor, A2, order)
-    try:
-        first = SPDFactor(A1, order)
-    finally:
-        f2 = second.result()
-    return first, f2
+    return side_by_side(lambda: SPDFactor(A1, order), lambda: SPDFactor(A2, order))

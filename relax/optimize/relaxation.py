@@ -20,8 +20,8 @@ from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from numba import get_num_threads
 
+from ..linalg.factor import side_executor, side_threads_allowed
 from ..mesh import geometry as geo
 from ..mesh.descriptors import classify_shape, shape_descriptors
 from .hessian import HessianOperator, MidpointWarmStart, assemble_geometric_hessian, hessian_colouring, \
@@ -1065,9 +1065,8 @@ class Relaxation:
         allowed): it runs outside the GIL while the metric is factorised and the shape relaxes (0.6 s at
         163,842 vertices), and the first certificate on the mesh takes it (:meth:`hessian_operator`)."""
         self._colouring_pending = None
-        if not self.opt.certify or get_num_threads() < 2:
+        if not self.opt.certify or not side_threads_allowed():
             return
-        from ..linalg.factor import side_executor
 
         faces = self.faces.copy()
         self._colouring_pending = (self._mesh_key, side_executor().submit(hessian_colouring, faces, n))
@@ -1084,9 +1083,8 @@ class Relaxation:
         digits.
         """
         self._record_stress = None
-        if self.obj.use_stress or self.defects is None or self.dv is None or get_num_threads() < 2:
+        if self.obj.use_stress or self.defects is None or self.dv is None or not side_threads_allowed():
             return
-        from ..linalg.factor import side_executor
         from ..stress.poisson import solve_stress
 
         P, faces, dv = np.array(self.physical()), self.faces.copy(), np.array(self.dv)
