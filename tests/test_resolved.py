@@ -76,6 +76,12 @@ def test_the_fine_level_eigensolver_starts_from_the_coarse_modes(name):
     np.testing.assert_array_equal(warm.x, cold.x)
     assert warm.fun == cold.fun
     assert subdivided_modes(cold) is not None and subdivided_modes(warm).shape[0] == 4 * 2562 - 6
+    # the resolution study's switch: the same row, its fine certificate in fewer iterations
+    o = dict(vertices=642, max_vertices=2562)
+    rows = [resolved_minimum(name, SPHERE_POINT, ResolveOptions(**o, fine_modes=m)) for m in (False, True)]
+    assert rows[0]["status"] == rows[1]["status"] == "minimum"
+    assert rows[0]["E_extrapolated"] == rows[1]["E_extrapolated"]
+    assert rows[1]["stability"]["iterations"] < rows[0]["stability"]["iterations"]
 
 
 @pytest.mark.parametrize("kw, match", [

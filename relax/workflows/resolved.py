@@ -148,9 +148,9 @@ def resolved_minimum(template, params: Parameters, options: ResolveOptions | Non
         row["seconds"] = time.perf_counter() - t0
         return row
     V, F, dv_fine = subdivide_result(rc, defects, ro, wall=wall)
-    # a uniform subdivision stays one; the eigensolver starts from the coarse modes carried over
+    # a uniform subdivision stays one; with fine_modes the eigensolver starts from the coarse modes carried over
     rf = relax_droplet(V, F, defects, dv_fine, params, replace(ro, max_vertices=o.max_vertices, regrade=False),
-                       modes=subdivided_modes(rc))
+                       modes=subdivided_modes(rc) if o.fine_modes else None)
     _fine_row(row, rc, rf)
     row["seconds"] = time.perf_counter() - t0
     return row
