@@ -48,6 +48,11 @@ def evaluate_terms(vertices, faces, defects, defect_vertices, z_wall=None, phi=N
     return out
 
 
+def uses_stress(params, defects):
+    """Whether the energy has the stretching term (Υ > 0 and defects given): a stress solver is needed."""
+    return params.upsilon > 0 and defects is not None
+
+
 class DropletObjective:
     """``F(u) = E(P(X(u)))`` and its gradient on a flat array (see module docstring).
 
@@ -76,7 +81,7 @@ class DropletObjective:
     """
 
     def __init__(self, base, faces, defects, defect_vertices, params: Parameters, volume, z_wall, phi=None,
-                 motion="normal", stress_state=None, stress_solver=None):
+                 motion="normal", stress_state=None, stress_solver=None, stress_perm=None):
         if motion not in ("normal", "full"):
             raise ValueError(f"motion must be 'normal' or 'full', got {motion!r}")
         self.motion = motion
@@ -92,7 +97,7 @@ class DropletObjective:
         self.phi = phi
         self.w = params.weights()
         self.nfev = 0
-        self.use_stress = params.upsilon > 0 and defects is not None
+        self.use_stress = uses_stress(params, defects)
         # the objective owns its stress solver: it keeps the last factorisation and reuses it
         # (exactly, by preconditioned CG) while the shape changes little; its state is part of a
         # checkpoint so that a resumed run is bit-identical (relax.stress.StressSolver)
@@ -112,7 +117,8 @@ class DropletObjective:
                 self.stress_solver = StressSolver.from_state(self.faces, defects, self.defect_vertices,
                                                              stress_state, leaf=LEAF)
             else:
-                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF)
+                self.stress_solver = StressSolver(self.base, self.faces, defects, self.defect_vertices, leaf=LEAF,
+                                                  perm=stress_perm)
 
     def stress_state(self):
         """Plain-array state of the stress solver (None without stretching)."""

@@ -27,9 +27,10 @@ from ..mesh.descriptors import classify_shape, shape_descriptors
 from .hessian import HessianOperator, MidpointWarmStart, assemble_geometric_hessian, hessian_colouring, \
     hessian_vector_fd
 from .lbfgs import LBFGSOptions, LBFGSState, lbfgs_step, new_state
-from .metric import BendingMetric
+from ..linalg.ordering import nested_dissection_orders
+from .metric import LEAF as METRIC_LEAF, BendingMetric
 from .newton import truncated_newton_step
-from .objective import DropletObjective, record
+from .objective import DropletObjective, record, uses_stress
 from .stability import certificate
 
 __all__ = ["Relaxation", "Work", "Control", "Event", "END_STATUS", "energy_noise", "KINK_ANGLE_DEG"]
@@ -305,6 +306,7 @@ class Relaxation:
         On the same mesh (a re-base: ``stress_solver`` given) the stress solver, the metric's
         elimination order and the Hessian colouring are kept; after an upkeep they are rebuilt.
         """
+        stress_perm = None
         same_mesh = stress_solver is not None or (self._mesh_key is not None and self._mesh_key == self.faces.tobytes())
         if not same_mesh:
             self._mesh_key = self.faces.tobytes()
@@ -312,10 +314,15 @@ class Relaxation:
             self._colouring = None
             self.eig_start = None
             self._prefetch_colouring(len(base))
-            if stress_state is None:
-                stress_solver = self._new_stress_solver(base)
+            if stress_state is None and uses_stress(self.params, self.defects):
+                from ..energy.stretching import LEAF as STRESS_LEAF   # (the stress code loads on use)
+
+                # the new stress solver's order and the metric's from one dissection (the same digits as two)
+                stress_perm, self._order = nested_dissection_orders(
+                    np.ascontiguousarray(base, dtype=np.float64), self._edges(self.faces), STRESS_LEAF, METRIC_LEAF)
         self.obj = DropletObjective(base, self.faces, self.defects, self.dv, self.params, self.V0, self.z_wall,
-                                    phi=self.phi, stress_state=stress_state, stress_solver=stress_solver)
+                                    phi=self.phi, stress_state=stress_state, stress_solver=stress_solver,
+                                    stress_perm=stress_perm)
         if self.opt.refine:
             cap = max(STEP_CAP * self.opt.target, 1.01 * self.resolution(self.obj.base, cores=False)[0])
             self.obj.admissible = lambda P: self.resolution(P, cores=False)[0] <= cap
@@ -323,21 +330,6 @@ class Relaxation:
                                     wall=self.obj.wall, stretching=self.obj.use_stress, order=self._order)
         self._order = self.metric.order
         self._metric_free = None
-
-    def _new_stress_solver(self, base):
-        """A new mesh's stress solver (None without stretching) with the metric's order taken from the same
-        dissection (:func:`relax.linalg.ordering.nested_dissection_orders`: the same two orders as two
-        dissections, at the cost of one)."""
-        if not (self.params.upsilon > 0 and self.defects is not None):
-            return None
-        from ..energy.stretching import LEAF
-        from ..linalg.ordering import nested_dissection_orders
-        from ..stress.poisson import StressSolver
-        from .metric import LEAF as METRIC_LEAF
-
-        X = np.ascontiguousarray(base, dtype=np.float64)
-        perm, self._order = nested_dissection_orders(X, self._edges(self.faces), LEAF, METRIC_LEAF)
-        return StressSolver(X, self.faces, self.defects, self.dv, leaf=LEAF, perm=perm)
 
     def lbfgs_options(self):
         return LBFGSOptions(memory=self.opt.memory, gtol=self.opt.gtol, max_iter=self.opt.max_iter,
