@@ -93,8 +93,6 @@ def _dissect(vertices, edges, leaf, coarse_leaf):
         if not inA.any() or inA.all():
             out.append(idx)
             pos += len(idx)
-            if blocks and blocks[-1][1] is idx:
-                blocks.pop()
             continue
         A_ = idx[inA]
         B_ = idx[~inA]
