@@ -434,7 +434,7 @@ def _summary_stats(ts):
 
 def _process_case(n, repeat):
     """Whole relax_shape.py processes at n vertices against Evolver's coarse-to-fine run."""
-    from relax.workflows.evolver import evolver_available, refined_vertex_count, run_evolver
+    from relax.workflows.evolver import evolver_available, run_evolver
     from shapes.templates import make_template
 
     script = HERE / "relax_shape.py"
@@ -452,11 +452,7 @@ def _process_case(n, repeat):
 
         have_evo = evolver_available()
         if have_evo:
-            refinements = 0
-            while refined_vertex_count(642, refinements) < n:
-                refinements += 1
-            if refined_vertex_count(642, refinements) != n:
-                raise ValueError(f"{n} vertices is not 642 refined k times")
+            refinements = _refinements_to(n)
             t = make_template("icosahedron", n_vertices=642)
             v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
         run("warm")                                  # numba and template caches warm, not timed
@@ -827,7 +823,7 @@ def _scaling_run(out, n, upsilon, render=False, start=0):
 
 def case_scaling(repeat):
     """Icosahedron -> sphere (r 0.5, Gamma 3) to a certified minimum at 10,242 ... 655,362 vertices."""
-    from relax.workflows.evolver import evolver_available, refined_vertex_count, run_evolver
+    from relax.workflows.evolver import evolver_available, run_evolver
     from shapes.templates import make_template
 
     sizes = (10242, 40962, 163842, 655362)
@@ -850,7 +846,7 @@ def case_scaling(repeat):
             t = make_template("icosahedron", n_vertices=642)
             v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
             for n in (40962, 163842):
-                k = next(k for k in range(8) if refined_vertex_count(642, k) >= n)
+                k = _refinements_to(n)
                 t0 = time.perf_counter()
                 try:
                     e = run_evolver(v, f, 0.5, 3.0, refinements=k, timeout=600.0)
@@ -892,10 +888,22 @@ def case_scaling(repeat):
             "rows": rows, "slope": slope, "slope_coarse_to_fine": slope_c2f, "notes": notes}
 
 
+def _refinements_to(n, start=642):
+    """Surface Evolver's refinements of the ``start``-vertex template that give exactly ``n`` vertices."""
+    from relax.workflows.evolver import refined_vertex_count
+
+    k = 0
+    while refined_vertex_count(start, k) < n:
+        k += 1
+    if refined_vertex_count(start, k) != n:
+        raise ValueError(f"{n} vertices is not {start} refined k times")
+    return k
+
+
 def case_c2f_vs_evolver(repeat):
     """Coarse to fine from 642 (icosahedron -> sphere, r 0.5, Gamma 3) against Surface Evolver's
     coarse-to-fine + hessian_seek at 40,962 and 163,842 vertices, in alternating pairs."""
-    from relax.workflows.evolver import evolver_available, refined_vertex_count, run_evolver
+    from relax.workflows.evolver import evolver_available, run_evolver
     from shapes.templates import make_template
 
     if not evolver_available():
@@ -907,7 +915,7 @@ def case_c2f_vs_evolver(repeat):
     with tempfile.TemporaryDirectory(prefix="bench_c2f_evo_") as tmp:
         _scaling_run(Path(tmp) / "warm", 2562, 0.0, start=642)     # compile caches warm, not timed
         for n in (40962, 163842):
-            k = next(k for k in range(8) if refined_vertex_count(642, k) >= n)
+            k = _refinements_to(n)
             ours, evo, peak, status = [], [], [], []
             for i in range(pairs):
                 wall, rss, summ = _scaling_run(Path(tmp) / f"c2f_{n}_{i}", n, 0.0, start=642)
