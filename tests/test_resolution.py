@@ -56,16 +56,18 @@ def test_refinement_during_a_run_keeps_volume_defects_and_a_valid_mesh():
 
 
 def test_a_runaway_may_use_its_own_vertex_budget():
-    """The sphere at r 5, Γ 0.33, Υ 0 (642 v) runs away at about 2,900 vertices: with a budget of 3,300 it
-    ends under_resolved while running away (a refinement to 2,983 vertices, past 0.9 of the budget, counts as
-    the budget spent); with runaway_vertices 6,000 the same run takes that refinement and goes on to a resolved
-    runaway (the coarse level of a resolution study resolves its runaways with the whole budget)."""
+    """The sphere at r 5, Γ 0.33, Υ 0 (642 v) runs away from about 2,300 vertices: with a budget of 3,000 it
+    ends under_resolved while running away (its first runaway refinement, to 2,983 vertices on one machine and
+    3,133 on another, the rounding of the two, passes 0.9 of the budget, which counts as the budget spent; with
+    3,300 the second machine's run resolves its runaway); with runaway_vertices 6,000 the same run takes that
+    refinement and goes on to a resolved runaway (the coarse level of a resolution study resolves its runaways
+    with the whole budget)."""
     v, f, d, dv = make_template("sphere", n_vertices=642).arrays()
     p = Parameters(5.0, 0.33, 0.0, 0.0)
-    short = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3300))
-    assert short.status == "under_resolved" and short.message.startswith("runaway") and len(short.x) <= 3300
-    assert "the budget of 3300 is spent" in short.message
-    room = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3300, runaway_vertices=6000))
+    short = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3000))
+    assert short.status == "under_resolved" and short.message.startswith("runaway") and len(short.x) <= 3000
+    assert "the budget of 3000 is spent" in short.message
+    room = relax_droplet(v, f, d, dv, p, RelaxOptions(max_iter=400, max_vertices=3000, runaway_vertices=6000))
     assert room.status == "unbounded", room.message
     # it refines past where the smaller budget stopped (its upkeeps may collapse crowded edges afterwards)
     peak = lambda r: max(x["vertices_after"] for x in r.refinements)
