@@ -12,7 +12,7 @@ from relax.energy.total import Parameters
 from relax.mesh import geometry as geo
 from relax.optimize import RelaxOptions, relax_droplet
 from relax.optimize import minimize as mz
-from relax.optimize.hessian import (MidpointWarmStart, assemble_geometric_hessian, hessian_colouring,
+from relax.optimize.hessian import (FD_STEP, MidpointWarmStart, assemble_geometric_hessian, hessian_colouring,
                                    hessian_vector_fd)
 from relax.optimize.metric import BendingMetric
 from relax.optimize.objective import DropletObjective
@@ -87,6 +87,39 @@ def test_forward_hessian_vector_product_matches_central(name, upsilon, pi):
     assert abs(w @ Hv - v @ Hw) <= 1e-5 * max(abs(w @ Hv), abs(v @ Hw))
 
 
+@pytest.mark.parametrize("name", ["sphere", "icosahedron"])
+def test_central_stretching_products_converge_at_second_order(name):
+    """The certificate's stretching products (central differences at STRETCHING_STEP): their error
+    against a product at a tenth of the step falls as step² (fitted log-log slope 2 ± 0.15 over steps
+    3e-4 to 3e-3), and at the default step it is below 1e-6 relative.  (The platelet is left out: its
+    perturbed rim has a triangle 0.001° from a right angle, whose mixed-area kink steps from 1e-4 up
+    cross.)"""
+    import scipy.sparse as sp
+
+    from relax.optimize.hessian import STRETCHING_STEP, HessianOperator
+
+    obj, edge, rng = _objective(name, 4.0, 0.0)
+    P = obj.physical(0.001 * rng.standard_normal(len(obj.base)))
+    n = len(P)
+
+    def grad_s(v):
+        return np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals), obj.normals)
+
+    V = rng.standard_normal((n, 2))
+    zero = sp.csr_matrix((n, n))
+
+    def product(step):
+        return HessianOperator(zero, grad_s, edge=edge, central=True, step=step)(V)
+
+    ref = product(STRETCHING_STEP / 10)
+    scale = np.max(np.abs(ref))
+    steps = np.array([3e-4, 1e-3, 3e-3])
+    err = np.array([np.max(np.abs(product(h) - ref)) / scale for h in steps])
+    slope = np.polyfit(np.log(steps), np.log(err), 1)[0]
+    assert abs(slope - 2.0) <= 0.15
+    assert np.max(np.abs(product(STRETCHING_STEP) - ref)) <= 1e-6 * scale
+
+
 @pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
 def test_hessian_operator_stretching_forward_matches_central(name):
     """HessianOperator's stretching part: forward differences (one stress solve per product) against
@@ -105,7 +138,9 @@ def test_hessian_operator_stretching_forward_matches_central(name):
     V = rng.standard_normal((n, 3))
     zero = sp.csr_matrix((n, n))
     fwd = HessianOperator(zero, grad_s, edge=edge)(V)
-    cen = HessianOperator(zero, grad_s, edge=edge, central=True)(V)
+    # at the forward step: the certificate's larger one crosses the kink of a right-angled rim triangle
+    # of this platelet (test_central_stretching_products_converge_at_second_order)
+    cen = HessianOperator(zero, grad_s, edge=edge, central=True, step=FD_STEP)(V)
     assert np.max(np.abs(fwd - cen)) <= 1e-5 * np.max(np.abs(cen))
     # symmetry on the operator's scale (these random pairings nearly cancel: |v1 . H v0| << |v1| |H v0|)
     scale = np.linalg.norm(V[:, 1]) * np.linalg.norm(cen[:, 0])

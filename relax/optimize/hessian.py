@@ -35,17 +35,28 @@ from numba import njit
 from ..energy.fused import FusedWorkspace, geometric_energies_and_gradients
 
 __all__ = ["hessian_vector_fd", "hessian_colouring", "recovery_index", "assemble_geometric_hessian", "HessianOperator",
-           "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP"]
+           "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP", "STRETCHING_STEP"]
 
 #: central-difference step, as a fraction of the mean edge length per unit of max|v|
 FD_STEP = 1e-6
 #: forward-difference step of the sparse assembly, as a fraction of the mean edge length
 ASSEMBLY_STEP = 1e-8
+#: central-difference step of the stretching part of a certificate's products (same units as
+#: :data:`FD_STEP`).  The stretching gradient carries the stress solves' error (relative ~1e-13 of
+#: the solution, amplified by the Laplacian's conditioning), so a difference quotient's noise grows
+#: as 1/step and with the mesh: at 20,470 vertices (the sphere at r 1, Γ 0.796, Υ 4, λ_min 15.13)
+#: the products at steps 1e-6, 1e-5, 1e-4, 1e-3 differ from those at 3.2 times the step by 14.5,
+#: 2.9, 0.29, 0.039 in the residual's M⁻¹ norm, and the eigensolver stalls at 1e-6 (60 iterations)
+#: where it converges in 6 from 1e-5 up.  A larger step crosses more kinks of the piecewise-smooth
+#: energy (the mixed areas switch branch where a triangle is right-angled): the 4,863-vertex
+#: platelet at r 10, Γ 0.33 certifies in 23 iterations at steps 1e-6 to 1e-4 (λ_min 29.4821),
+#: in 60 at 1e-3.
+STRETCHING_STEP = 1e-4
 
 
-def _fd_scale(v, edge):
+def _fd_scale(v, edge, step=FD_STEP):
     vmax = float(np.max(np.abs(v)))
-    return 0.0 if vmax == 0 else FD_STEP * edge / vmax
+    return 0.0 if vmax == 0 else step * edge / vmax
 
 
 class MidpointWarmStart:
@@ -109,13 +120,14 @@ def hessian_vector_fd(fun, u, v, edge, warm=None, g0=None):
     return gradient_difference(lambda x: fun(x)[1], u, v, edge, warm=warm, g0=g0)
 
 
-def gradient_difference(grad, u, v, edge, warm=None, g0=None):
-    """The difference quotient of :func:`hessian_vector_fd` for ``grad(u) -> g`` (same arguments).
+def gradient_difference(grad, u, v, edge, warm=None, g0=None, step=FD_STEP):
+    """The difference quotient of :func:`hessian_vector_fd` for ``grad(u) -> g`` (same arguments;
+    ``step`` in place of :data:`FD_STEP`).
 
     One piece for both users: the whole objective's products (:func:`hessian_vector_fd`) and the
     stretching part of :class:`HessianOperator`.
     """
-    s = _fd_scale(v, edge)
+    s = _fd_scale(v, edge, step)
     if s == 0.0:
         return np.zeros_like(v)
     if warm is not None:
@@ -379,7 +391,7 @@ class HessianOperator:
 
     ``H = H_local + w_S H_S``: the assembled sparse geometric Lagrangian
     Hessian, plus (with stretching) the stretching energy's Hessian applied
-    matrix-free by (forward) differences of its analytic gradient along the
+    matrix-free by (central or forward) differences of its analytic gradient along the
     normals.
 
     Parameters
@@ -393,17 +405,20 @@ class HessianOperator:
     warm : MidpointWarmStart, optional
         Initial guesses of the stress solver about the point.
     central : bool
-        Central differences of the stretching gradient (two stress solves per product);
-        default forward differences from the gradient at the point (one solve per product,
-        plus one for that gradient), O(FD_STEP) ≈ 1e-6 relative.
+        Central differences of the stretching gradient (two stress solves per product), at
+        :data:`STRETCHING_STEP`; default forward differences from the gradient at the point (one
+        solve per product, plus one for that gradient) at :data:`FD_STEP`, O(FD_STEP) ≈ 1e-6 relative.
+    step : float, optional
+        The difference step instead (same units).
     """
 
-    def __init__(self, H_local, stretching_gradient=None, edge=1.0, warm=None, central=False):
+    def __init__(self, H_local, stretching_gradient=None, edge=1.0, warm=None, central=False, step=None):
         self.H = H_local.tocsr()
         self.grad_s = stretching_gradient
         self.edge = float(edge)
         self.warm = warm
         self.central = bool(central)
+        self.step = float(step if step is not None else (STRETCHING_STEP if self.central else FD_STEP))
         self._g0 = None
         self.n_products = 0
 
@@ -418,6 +433,6 @@ class HessianOperator:
                 self._g0 = np.asarray(self.grad_s(zero), dtype=np.float64)
             for j in range(V2.shape[1]):
                 out[:, j] += gradient_difference(self.grad_s, zero, V2[:, j], self.edge, warm=self.warm,
-                                                 g0=None if self.central else self._g0)
+                                                 g0=None if self.central else self._g0, step=self.step)
         self.n_products += V2.shape[1]
         return out[:, 0] if one else out
