@@ -31,11 +31,12 @@ class ResolveOptions:
         Compute the fine level (the resolution study); off: one level only.
     fine_modes : bool
         Start the fine level's eigensolver from the coarse certificate's block carried onto the
-        subdivision (:func:`relax.optimize.subdivided_modes`): 26 LOBPCG iterations instead of 36 at
-        20,466 vertices (sphere, r 8, Γ 0.05, Υ 4, Π 0.001).  Off by default: with stretching, the fine
-        level's finite-difference Hessian products carry noise (5-15 in the residual's norm at 20,470
-        vertices, against 0.01-0.1 at 5,119), so a certificate whose λ_min is within that noise
-        (the sphere at r 1, Γ 0.8: λ_min 15.1 ± 20) comes out ``minimum`` or ``marginal`` by its start.
+        subdivision (:func:`relax.optimize.subdivided_modes`), default on: with stretching (Υ 4) at
+        20,470 vertices, 3 LOBPCG iterations instead of 6 (49 Hessian products instead of 85) for
+        the sphere at r 1, Γ 0.796, and 13 instead of 20 (169 instead of 253) at r 8, Γ 0.05; λ_min
+        the same to 3e-6 relative.  (It was off while the stretching products were differenced at
+        a step of 1e-6, whose noise decided such certificates by their start:
+        :data:`relax.optimize.hessian.STRETCHING_STEP`.)
 
     The resolution target is the relaxer's (``[relax] target``): the relaxer decides no status on
     a mesh that does not meet it.
@@ -47,7 +48,7 @@ class ResolveOptions:
     max_vertices: int = option(10242, "int", low=12)
     core: float = option(DEFAULT_CORE, "float", low=0.0, unit="R")
     fine: bool = option(True, "bool")
-    fine_modes: bool = option(False, "bool")
+    fine_modes: bool = option(True, "bool")
 
     def __post_init__(self):
         validate(self)
