@@ -18,12 +18,23 @@ def angles(v, f):
     return out
 
 
-def mixed_areas(v, f):
+def mixed_areas(v, f, branch=None):
+    """Meyer's mixed areas; ``branch`` (m,): each face's formula given (its obtuse corner, or -1)."""
     A = np.zeros(len(v))
     ang = angles(v, f)
     for t, tri in enumerate(f):
         P = v[tri]
         area = 0.5 * np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]))
+        if branch is not None:
+            b = branch[t]
+            for k in range(3):
+                j, l = (k + 1) % 3, (k + 2) % 3
+                if b < 0:
+                    A[tri[k]] += (np.sum((P[j] - P[k]) ** 2) / np.tan(ang[t, l])
+                                  + np.sum((P[l] - P[k]) ** 2) / np.tan(ang[t, j])) / 8
+                else:
+                    A[tri[k]] += area / 2 if k == b else area / 4
+            continue
         if np.all(ang[t] <= np.pi / 2):
             for k in range(3):
                 j, l = (k + 1) % 3, (k + 2) % 3

@@ -22,6 +22,24 @@ def small_mesh(request):
     return _perturbed_sphere(2, seed, squash=squash)
 
 
+def test_held_mixed_area_branches_match_the_reference_formula(small_mesh):
+    """Mixed areas held on one shape's branches: at that shape the same digits as the decided ones; at a
+    perturbed shape (where some triangles have crossed a right angle) the held formula of the reference."""
+    v, f = small_mesh.vertices, small_mesh.faces
+    f = np.asarray(f, dtype=np.int64)
+    branch = g._mixed_area_branches(v, f)
+    assert np.array_equal(branch >= 0, np.any(ref.angles(v, f) > np.pi / 2, axis=1))
+    assert np.array_equal(g._cotangents_and_areas_on(v, f, branch)[1], g._cotangents_and_areas(v, f)[1])
+    w = v + 0.03 * np.random.default_rng(5).standard_normal(v.shape)
+    crossed = g._mixed_area_branches(w, f) != branch
+    assert crossed.sum() >= 5
+    held = g._cotangents_and_areas_on(w, f, branch)[1]
+    assert np.allclose(held, ref.mixed_areas(w, f, branch), rtol=1e-12, atol=1e-14)
+    assert not np.allclose(held, g.mixed_voronoi_areas(w, f), rtol=1e-6)
+    # either formula splits each triangle's whole area among its corners
+    assert abs(held.sum() - g.face_areas(w, f).sum()) <= 1e-12 * held.sum()
+
+
 def test_kernels_match_reference(small_mesh):
     v, f = small_mesh.vertices, small_mesh.faces
     ang = ref.angles(v, f)

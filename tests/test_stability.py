@@ -87,13 +87,14 @@ def test_forward_hessian_vector_product_matches_central(name, upsilon, pi):
     assert abs(w @ Hv - v @ Hw) <= 1e-5 * max(abs(w @ Hv), abs(v @ Hw))
 
 
-@pytest.mark.parametrize("name", ["sphere", "icosahedron"])
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
 def test_central_stretching_products_converge_at_second_order(name):
-    """The certificate's stretching products (central differences at STRETCHING_STEP): their error
-    against a product at a tenth of the step falls as step² (fitted log-log slope 2 ± 0.15 over steps
-    3e-4 to 3e-3), and at the default step it is below 1e-6 relative.  (The platelet is left out: its
-    perturbed rim has a triangle 0.001° from a right angle, whose mixed-area kink steps from 1e-4 up
-    cross.)"""
+    """The certificate's stretching products (central differences at STRETCHING_STEP, the mixed areas held
+    on the point's branches): their error against a product at a tenth of the step falls as step²
+    (fitted log-log slope 2 ± 0.15 over steps 3e-4 to 3e-3), and at the default step it is below 1e-6
+    relative.  The perturbed platelet's rim has a triangle 0.001° from a right angle: without the held
+    branches, the product at 3e-4 crosses it and is off by 0.12 of its largest entry (the jump of the
+    gradient divided by the step), 0.04 at 1e-3, 0.013 at 3e-3."""
     import scipy.sparse as sp
 
     from relax.optimize.hessian import STRETCHING_STEP, HessianOperator
@@ -102,14 +103,17 @@ def test_central_stretching_products_converge_at_second_order(name):
     P = obj.physical(0.001 * rng.standard_normal(len(obj.base)))
     n = len(P)
 
-    def grad_s(v):
-        return np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals), obj.normals)
+    def grad_s(v, held=True):
+        if not held:
+            return np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals), obj.normals)
+        with obj.stress_solver.held_branches(P):
+            return grad_s(v, held=False)
 
     V = rng.standard_normal((n, 2))
     zero = sp.csr_matrix((n, n))
 
-    def product(step):
-        return HessianOperator(zero, grad_s, edge=edge, central=True, step=step)(V)
+    def product(step, held=True):
+        return HessianOperator(zero, lambda v: grad_s(v, held), edge=edge, central=True, step=step)(V)
 
     ref = product(STRETCHING_STEP / 10)
     scale = np.max(np.abs(ref))
@@ -118,6 +122,8 @@ def test_central_stretching_products_converge_at_second_order(name):
     slope = np.polyfit(np.log(steps), np.log(err), 1)[0]
     assert abs(slope - 2.0) <= 0.15
     assert np.max(np.abs(product(STRETCHING_STEP) - ref)) <= 1e-6 * scale
+    if name == "platelet":
+        assert np.max(np.abs(product(3e-4, held=False) - ref)) > 0.05 * scale
 
 
 @pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])

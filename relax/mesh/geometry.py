@@ -99,6 +99,36 @@ def _cotangents_and_areas(v, f):
     The one kernel for these per-mesh quantities (:func:`_face_geometry` adds the angle
     deficits; the mean curvature and the areas alone need no arctangent).
     """
+    return _cotangents_and_areas_on(v, f, np.empty(0, dtype=np.int64))
+
+
+@njit(cache=True)
+def _mixed_area_branches(v, f):
+    """Per face, the branch of its mixed areas: the obtuse corner (0, 1, 2), or -1 (none obtuse)."""
+    m = f.shape[0]
+    out = np.full(m, -1, dtype=np.int64)
+    for t in range(m):
+        for k in range(3):
+            p = f[t, k]
+            q = f[t, (k + 1) % 3]
+            r = f[t, (k + 2) % 3]
+            dot = 0.0
+            for d in range(3):
+                dot += (v[q, d] - v[p, d]) * (v[r, d] - v[p, d])
+            if dot < 0.0:
+                out[t] = k
+    return out
+
+
+@njit(cache=True)
+def _cotangents_and_areas_on(v, f, branch):
+    """:func:`_cotangents_and_areas` with the mixed areas' branch of every face given (``branch`` (m,)
+    int64, as :func:`_mixed_area_branches`), or decided here from the angles (``branch`` empty).
+
+    Meyer's mixed areas switch formula where a triangle turns right-angled: continuous, but not
+    differentiable there.  Held on one branch, they are smooth, so a difference quotient about a
+    shape differentiates the piece the shape is on even where its step crosses the switch.
+    """
     n = v.shape[0]
     m = f.shape[0]
     cot = np.empty((m, 3))
@@ -122,6 +152,8 @@ def _cotangents_and_areas(v, f):
             cot[t, k] = ck
             if ck < 0.0:
                 obtuse = k
+        if branch.shape[0] > 0:
+            obtuse = branch[t]
         if obtuse < 0:
             for k in range(3):
                 i = f[t, k]
@@ -149,7 +181,13 @@ def _face_geometry(v, f):
 
     The stress solver calls it at every evaluation; the public wrappers below use it too.
     """
-    cot, A = _cotangents_and_areas(v, f)
+    return _face_geometry_on(v, f, np.empty(0, dtype=np.int64))
+
+
+@njit(cache=True)
+def _face_geometry_on(v, f, branch):
+    """:func:`_face_geometry` with the mixed areas' branches given (:func:`_cotangents_and_areas_on`)."""
+    cot, A = _cotangents_and_areas_on(v, f, branch)
     s = np.zeros(v.shape[0])
     for t in range(f.shape[0]):
         for k in range(3):

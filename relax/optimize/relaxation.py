@@ -1010,8 +1010,10 @@ class Relaxation:
         if obj.use_stress:
             def grad_s(v):
                 self.work.nfev += 1
-                return w["E_S"] * np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals),
-                                            obj.normals)
+                # the mixed areas held on P's branches: the products differentiate P's piece of E_S
+                with obj.stress_solver.held_branches(P):
+                    gs = obj.stretching_gradient(P + v[:, None] * obj.normals)
+                return w["E_S"] * np.einsum("ij,ij->i", gs, obj.normals)
         # the stress solver's last call was at P (just above): warm starts about P
         op = HessianOperator(H, grad_s, edge=self.edge0,
                              warm=MidpointWarmStart(obj.stress_solver) if obj.use_stress else None,

@@ -18,8 +18,11 @@ __all__ = []
 
 
 @njit(cache=True)
-def _geometry_adjoint(v, f, sigma, p, wA, cvol, g):
+def _geometry_adjoint(v, f, sigma, p, wA, cvol, g, branch):
     """Add to ``g`` the gradient of ``-p.(L sigma) + p.K + wA.A + cvol V``.
+
+    ``branch`` (m,) int64: the mixed areas' branch of every face, held
+    (:func:`relax.mesh.geometry._mixed_area_branches`), or empty: decided from the angles.
 
     Here the stiffness ``L``, the angle deficit ``K``, the mixed areas ``A``
     and the enclosed volume ``V`` are functions of ``v``; ``sigma``, ``p``,
@@ -49,6 +52,8 @@ def _geometry_adjoint(v, f, sigma, p, wA, cvol, g):
             cotv[k] = dotv[k] / s
             if cotv[k] < 0.0:
                 obtuse = k
+        if branch.shape[0] > 0:
+            obtuse = branch[t]
         sarea = 0.0
         if obtuse >= 0:
             # obtuse triangle: area split 1/2 (obtuse corner), 1/4, 1/4; area = s / 2

@@ -84,7 +84,7 @@ import numpy as np
 from ..linalg.factor import ldl_arrays, natural_superlu
 from ..linalg.ordering import nested_dissection_order
 from ..linalg.sparse import pcg
-from ..mesh.geometry import _face_geometry
+from ..mesh.geometry import _face_geometry_on, _mixed_area_branches
 from ..mesh.topology import Topology
 from .adjoint import _gaussian_adjoint, _geometry_adjoint
 from .charges import GAUSS_CUTOFF, _charge_kernel, _check_defects, _checked_arrays, _radius, charge_density
@@ -219,6 +219,7 @@ class StressSolver:
         self.indptr, self.indices, self.nnz = lap.indptr, lap.indices, lap.nnz
         self.stats = {"calls": 0, "factorizations": 0, "applications": 0, "fallbacks": 0}
         self.last = {}
+        self._branch = np.empty(0, dtype=np.int64)   # the mixed areas' branches, when held (held_branches)
         self.reset()
 
     # -- reuse state ----------------------------------------------------------
@@ -308,6 +309,25 @@ class StressSolver:
         finally:
             self._lu, self._ldl, self._anchor, self._warm, self._have_p, self._stale, self.last = kept
 
+    @contextmanager
+    def held_branches(self, vertices):
+        """A block of calls in which every face's mixed areas keep the branch they have at ``vertices``.
+
+        Meyer's mixed areas, and with them E_S and its gradient, are only piecewise smooth: they switch
+        formula where a triangle turns right-angled.  A difference quotient of the gradient about a
+        shape whose step crosses such a switch picks up the jump of the gradient divided by the step.
+        Held on the shape's branches, the energy is smooth about it, and the quotient tends to the
+        Hessian of the piece the shape is on.  Only the areas' formula changes (not the kept factor or
+        the initial guesses); at ``vertices`` themselves the results are the same.
+        """
+        v = self._check_vertices(vertices)
+        kept = self._branch
+        self._branch = _mixed_area_branches(v, self.faces)
+        try:
+            yield self
+        finally:
+            self._branch = kept
+
     @classmethod
     def from_state(cls, faces, defects, defect_vertices, state, **kwargs):
         """A solver for ``faces`` in the state :meth:`get_state` returned."""
@@ -319,7 +339,7 @@ class StressSolver:
 
     # -- internals ------------------------------------------------------------
     def _geometry(self, v):
-        return _face_geometry(v, self.faces)
+        return _face_geometry_on(v, self.faces, self._branch)
 
     def _assemble(self, cot):
         return self.laplacian.fill(cot)
@@ -508,7 +528,7 @@ class StressSolver:
         cR = _gaussian_adjoint(v, A, self.dv, self.core, res.radius, s, Z, p, start, idx, wt, wA, g)
         # R = (3 V / 4 pi)^(1/3): dR = R dV / (3 V)
         cvol = cR * res.radius / (3.0 * (4.0 * np.pi / 3.0 * res.radius ** 3)) if cR != 0.0 else 0.0
-        _geometry_adjoint(v, f, sigma, p, wA, cvol, g)
+        _geometry_adjoint(v, f, sigma, p, wA, cvol, g, self._branch)
         return res.energy, g, res
 
 
