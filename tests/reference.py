@@ -25,24 +25,15 @@ def mixed_areas(v, f, branch=None):
     for t, tri in enumerate(f):
         P = v[tri]
         area = 0.5 * np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]))
-        if branch is not None:
-            b = branch[t]
-            for k in range(3):
-                j, l = (k + 1) % 3, (k + 2) % 3
-                if b < 0:
-                    A[tri[k]] += (np.sum((P[j] - P[k]) ** 2) / np.tan(ang[t, l])
-                                  + np.sum((P[l] - P[k]) ** 2) / np.tan(ang[t, j])) / 8
-                else:
-                    A[tri[k]] += area / 2 if k == b else area / 4
-            continue
-        if np.all(ang[t] <= np.pi / 2):
-            for k in range(3):
-                j, l = (k + 1) % 3, (k + 2) % 3
+        obtuse = np.flatnonzero(ang[t] > np.pi / 2)
+        b = branch[t] if branch is not None else (obtuse[0] if len(obtuse) else -1)
+        for k in range(3):
+            j, l = (k + 1) % 3, (k + 2) % 3
+            if b < 0:
                 A[tri[k]] += (np.sum((P[j] - P[k]) ** 2) / np.tan(ang[t, l])
                               + np.sum((P[l] - P[k]) ** 2) / np.tan(ang[t, j])) / 8
-        else:
-            for k in range(3):
-                A[tri[k]] += area / 2 if ang[t, k] > np.pi / 2 else area / 4
+            else:
+                A[tri[k]] += area / 2 if k == b else area / 4
     return A
 
 

@@ -103,10 +103,12 @@ def test_central_stretching_products_converge_at_second_order(name):
     P = obj.physical(0.001 * rng.standard_normal(len(obj.base)))
     n = len(P)
 
+    branch = geo._mixed_area_branches(P, obj.faces)
+
     def grad_s(v, held=True):
         if not held:
             return np.einsum("ij,ij->i", obj.stretching_gradient(P + v[:, None] * obj.normals), obj.normals)
-        with obj.stress_solver.held_branches(P):
+        with obj.stress_solver.held_branches(branch):
             return grad_s(v, held=False)
 
     V = rng.standard_normal((n, 2))

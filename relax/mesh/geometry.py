@@ -105,17 +105,11 @@ def _cotangents_and_areas(v, f):
 @njit(cache=True)
 def _mixed_area_branches(v, f):
     """Per face, the branch of its mixed areas: the obtuse corner (0, 1, 2), or -1 (none obtuse)."""
-    m = f.shape[0]
-    out = np.full(m, -1, dtype=np.int64)
-    for t in range(m):
+    cot = _cotangents(v, f)
+    out = np.full(f.shape[0], -1, dtype=np.int64)
+    for t in range(f.shape[0]):
         for k in range(3):
-            p = f[t, k]
-            q = f[t, (k + 1) % 3]
-            r = f[t, (k + 2) % 3]
-            dot = 0.0
-            for d in range(3):
-                dot += (v[q, d] - v[p, d]) * (v[r, d] - v[p, d])
-            if dot < 0.0:
+            if cot[t, k] < 0.0:      # the test of _cotangents_and_areas_on, on the same cotangents
                 out[t] = k
     return out
 

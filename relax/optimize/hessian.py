@@ -47,10 +47,10 @@ ASSEMBLY_STEP = 1e-8
 #: as 1/step and with the mesh: at 20,470 vertices (the sphere at r 1, Γ 0.796, Υ 4, λ_min 15.13)
 #: the products at steps 1e-6, 1e-5, 1e-4, 1e-3 differ from those at 3.2 times the step by 14.5,
 #: 2.9, 0.29, 0.039 in the residual's M⁻¹ norm, and the eigensolver stalls at 1e-6 (60 iterations)
-#: where it converges in 6 from 1e-5 up.  A larger step crosses more kinks of the piecewise-smooth
-#: energy (the mixed areas switch branch where a triangle is right-angled): the 4,863-vertex
-#: platelet at r 10, Γ 0.33 certifies in 23 iterations at steps 1e-6 to 1e-4 (λ_min 29.4821),
-#: in 60 at 1e-3.
+#: where it converges in 6 at steps 3e-5 to 3e-3.  A larger step crosses more kinks of the
+#: piecewise-smooth energy (the mixed areas switch branch where a triangle is right-angled): before
+#: the relaxer held the branches (StressSolver.held_branches), the 4,863-vertex platelet at r 10,
+#: Γ 0.33 certified in 23 iterations at steps 1e-6 to 1e-4 (λ_min 29.4821), in 60 at 1e-3.
 STRETCHING_STEP = 1e-4
 
 

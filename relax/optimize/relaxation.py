@@ -1008,10 +1008,12 @@ class Relaxation:
         self.work.nfev += calls
         grad_s = None
         if obj.use_stress:
+            # the mixed areas held on P's branches: the products differentiate P's piece of E_S
+            branch = geo._mixed_area_branches(P, self.faces)
+
             def grad_s(v):
                 self.work.nfev += 1
-                # the mixed areas held on P's branches: the products differentiate P's piece of E_S
-                with obj.stress_solver.held_branches(P):
+                with obj.stress_solver.held_branches(branch):
                     gs = obj.stretching_gradient(P + v[:, None] * obj.normals)
                 return w["E_S"] * np.einsum("ij,ij->i", gs, obj.normals)
         # the stress solver's last call was at P (just above): warm starts about P

@@ -84,7 +84,7 @@ import numpy as np
 from ..linalg.factor import ldl_arrays, natural_superlu
 from ..linalg.ordering import nested_dissection_order
 from ..linalg.sparse import pcg
-from ..mesh.geometry import _face_geometry_on, _mixed_area_branches
+from ..mesh.geometry import _face_geometry_on
 from ..mesh.topology import Topology
 from .adjoint import _gaussian_adjoint, _geometry_adjoint
 from .charges import GAUSS_CUTOFF, _charge_kernel, _check_defects, _checked_arrays, _radius, charge_density
@@ -310,19 +310,27 @@ class StressSolver:
             self._lu, self._ldl, self._anchor, self._warm, self._have_p, self._stale, self.last = kept
 
     @contextmanager
-    def held_branches(self, vertices):
-        """A block of calls in which every face's mixed areas keep the branch they have at ``vertices``.
+    def held_branches(self, branch):
+        """A block of calls in which every face's mixed areas keep a given branch.
 
         Meyer's mixed areas, and with them E_S and its gradient, are only piecewise smooth: they switch
         formula where a triangle turns right-angled.  A difference quotient of the gradient about a
         shape whose step crosses such a switch picks up the jump of the gradient divided by the step.
         Held on the shape's branches, the energy is smooth about it, and the quotient tends to the
         Hessian of the piece the shape is on.  Only the areas' formula changes (not the kept factor or
-        the initial guesses); at ``vertices`` themselves the results are the same.
+        the initial guesses); at the shape itself the results are the same.
+
+        Parameters
+        ----------
+        branch : (m,) int64
+            Each face's obtuse corner or -1, as :func:`relax.mesh.geometry._mixed_area_branches` of the
+            shape (computed once by the caller for all the calls about it).
         """
-        v = self._check_vertices(vertices)
+        b = np.ascontiguousarray(branch, dtype=np.int64)
+        if b.shape != (len(self.faces),) or b.min(initial=-1) < -1 or b.max(initial=-1) > 2:
+            raise StressError(f"branch must be ({len(self.faces)},) of -1, 0, 1, 2, got shape {b.shape}")
         kept = self._branch
-        self._branch = _mixed_area_branches(v, self.faces)
+        self._branch = b
         try:
             yield self
         finally:
