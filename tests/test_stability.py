@@ -290,6 +290,13 @@ def test_star_colouring_is_a_star_colouring_and_recovers_every_entry(name):
     D = (H @ S).toarray()
     rows, cols, src_row, src_col = recovery_index(pattern, colour)
     assert abs(sp.csr_matrix((D[src_row, src_col], (rows, cols)), shape=(n, n)) - H).max() == 0.0
+    # the assembly's index: the same entries, flat, and each entry's transpose in the pattern's CSR order
+    from relax.optimize.hessian import assembly_index
+
+    src, transpose = assembly_index(pattern, colour)
+    np.testing.assert_array_equal(D.ravel()[src], np.asarray(H[rows, cols]).ravel())
+    b = np.asarray(B[rows, cols]).ravel()             # not symmetric: its symmetric part, entry by entry
+    np.testing.assert_array_equal(0.5 * (b + b[transpose]), np.asarray((0.5 * (B + B.T))[rows, cols]).ravel())
     # a distance-4 colouring reads every entry from its own row; a bad colouring is refused
     _, _, src_row4, _ = recovery_index(pattern, colour4)
     np.testing.assert_array_equal(src_row4, rows)

@@ -34,8 +34,8 @@ from numba import njit
 
 from ..energy.fused import FusedWorkspace, geometric_energies_and_gradients
 
-__all__ = ["hessian_vector_fd", "hessian_colouring", "recovery_index", "assemble_geometric_hessian", "HessianOperator",
-           "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP", "STRETCHING_STEP"]
+__all__ = ["hessian_vector_fd", "hessian_colouring", "recovery_index", "assembly_index", "assemble_geometric_hessian",
+           "HessianOperator", "MidpointWarmStart", "FD_STEP", "ASSEMBLY_STEP", "STRETCHING_STEP"]
 
 #: central-difference step, as a fraction of the mean edge length per unit of max|v|
 FD_STEP = 1e-6
@@ -316,8 +316,26 @@ def recovery_index(pattern, colour):
     return rows, cols, src_row, src_col
 
 
+def assembly_index(pattern, colour):
+    """What an assembly on ``pattern`` and ``colour`` reads: ``(src, transpose)``, (nnz,) int64 each.
+
+    ``src``: each entry's place in the C-ordered compressed columns ``D`` (n, colours), i.e.
+    ``src_row · colours + src_col`` of :func:`recovery_index`; ``transpose``: the place of the
+    entry ``(j, i)`` of each ``(i, j)`` in the pattern's CSR order (the pattern is symmetric).  It
+    depends on the mesh only: the relaxer computes it with the colouring, once per mesh.
+    """
+    n = pattern.shape[0]
+    nc = int(colour.max()) + 1
+    rows, cols, src_row, src_col = recovery_index(pattern, colour)
+    # the pattern's CSR order is by (row, col); (col, row) sorted the same way gives the transpose
+    transpose = np.lexsort((rows, cols)).astype(np.int64)
+    if not (np.array_equal(rows[transpose], cols) and np.array_equal(cols[transpose], rows)):
+        raise ValueError("the pattern is not symmetric")
+    return src_row * nc + src_col, transpose
+
+
 def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None,
-                               scheme="forward"):
+                               scheme="forward", index=None):
     """Sparse Hessian of the local Lagrangian ``Σ w_k E_k − p V`` in normal displacements.
 
     Parameters
@@ -345,6 +363,8 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
         l = 2 eigenvalue 10 % low at 655,362 vertices).  ``"central"``: ``FD_STEP`` both ways, two
         calls per colour, the smallest eigenvalues converge at h² (the certificate's choice,
         ``RelaxOptions.certify_central``).
+    index : tuple, optional
+        :func:`assembly_index` of ``pattern`` and ``colour``, if already computed.
 
     Returns
     -------
@@ -381,9 +401,12 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
             D[:, c] = (lp - normal_force(X - dX)) / (2.0 * eps)
         else:
             D[:, c] = (lp - l0) / eps
-    rows, cols, src_row, src_col = recovery_index(pattern, colour)
-    H = sp.csr_matrix((D[src_row, src_col], (rows, cols)), shape=(n, n))
-    return (0.5 * (H + H.T)).tocsr(), (2 * nc if central else nc + 1)
+    src, transpose = assembly_index(pattern, colour) if index is None else index
+    h = D.ravel()[src]
+    # (H + Hᵀ) / 2 on the pattern itself (symmetric): the same sums, in CSR order
+    data = 0.5 * (h + h[transpose])
+    H = sp.csr_matrix((data, pattern.indices.copy(), pattern.indptr.copy()), shape=(n, n))
+    return H, (2 * nc if central else nc + 1)
 
 
 class HessianOperator:

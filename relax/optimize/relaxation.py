@@ -24,8 +24,8 @@ import numpy as np
 from ..linalg.factor import side_executor, side_threads_allowed
 from ..mesh import geometry as geo
 from ..mesh.descriptors import classify_shape, shape_descriptors
-from .hessian import HessianOperator, MidpointWarmStart, assemble_geometric_hessian, hessian_colouring, \
-    hessian_vector_fd
+from .hessian import HessianOperator, MidpointWarmStart, assemble_geometric_hessian, assembly_index, \
+    hessian_colouring, hessian_vector_fd
 from .lbfgs import LBFGSOptions, LBFGSState, lbfgs_step, new_state
 from ..linalg.ordering import nested_dissection_orders
 from .metric import LEAF as METRIC_LEAF, BendingMetric
@@ -202,6 +202,12 @@ def _edge_allowance(field, P, dv, E):
     return np.minimum(allowed[E[:, 0]], allowed[E[:, 1]])
 
 
+def _colouring_and_index(faces, n):
+    """The Hessian colouring of a mesh and its :func:`assembly_index` (a side thread's work)."""
+    colouring = hessian_colouring(faces, n)
+    return colouring, assembly_index(*colouring)
+
+
 def _unresolved(h, target, cores):
     """What is not resolved, in words: ``H_edge`` above the target and/or the defect cores."""
     if h > target:
@@ -243,6 +249,7 @@ class Relaxation:
         self._order = None
         self._floor_probe = None      # ((iteration, force density), floor): the last floor measurement
         self._colouring = None
+        self._assembly_index = None   # (colouring, assembly_index of it): what the assembly reads, per mesh
         self._edge_cache = None
         self._resolved_at = -1
 
@@ -997,13 +1004,17 @@ class Relaxation:
         if self._colouring is None:
             pending, self._colouring_pending = self._colouring_pending, None
             if pending is not None and pending[0] == self._mesh_key:
-                self._colouring = pending[1].result()
+                self._colouring, index = pending[1].result()
+                self._assembly_index = (self._colouring, index)
             else:
                 self._colouring = hessian_colouring(self.faces, len(P))
         pattern, colour = self._colouring
+        if self._assembly_index is None or self._assembly_index[0] is not self._colouring:
+            self._assembly_index = (self._colouring, assembly_index(pattern, colour))
         H, calls = assemble_geometric_hessian(P, self.faces, obj.normals, (w["E_W"], w["E_H"], w["E_C"], w["E_G"]),
                                               p, pattern, colour, z_wall=obj.z_wall, edge=self.edge0,
-                                              scheme="central" if self.opt.certify_central else "forward")
+                                              scheme="central" if self.opt.certify_central else "forward",
+                                              index=self._assembly_index[1])
         self.work.assembly_calls += calls
         self.work.nfev += calls
         grad_s = None
@@ -1065,7 +1076,7 @@ class Relaxation:
             return
 
         faces = self.faces.copy()
-        self._colouring_pending = (self._mesh_key, side_executor().submit(hessian_colouring, faces, n))
+        self._colouring_pending = (self._mesh_key, side_executor().submit(_colouring_and_index, faces, n))
 
     def _prefetch_record_stress(self):
         """Start the final record's stress solve for the current shape on a side thread.
