@@ -311,3 +311,40 @@ def test_a_stall_at_the_floor_is_certified_before_any_upkeep():
     res = relax_droplet(*t.arrays(), Parameters(0.5, 3.0, 0.0, 0.0), RelaxOptions(gtol=1e-11))
     assert res.status == "minimum" and "rounding floor" in res.message, res.message
     assert res.upkeep["count"] == 0 and res.nit <= 20, (res.upkeep["count"], res.nit)
+
+
+def test_a_basin_rebase_keeps_the_factorisation_and_a_resumed_run_rebuilds_it_bit_for_bit():
+    """The fine level of 642 -> 2562 (r 0.5, Γ 3) starts near its minimum: its re-base in the quadratic
+    basin keeps the metric's factorisation (the checkpoints after it carry the base it was made on), and
+    a run resumed from any of those checkpoints ends bit for bit where the uninterrupted one does; the
+    minimum is the one a refactorised preconditioner reaches (E to 1e-12, λ_min to 1e-6)."""
+    from relax.optimize import coarse_to_fine
+    import relax.optimize.relaxation as relaxation
+
+    p = Parameters(0.5, 3.0)
+    v, f, d, dv = make_template("icosahedron", n_vertices=642).arrays()
+    cs = coarse_to_fine(v, f, d, dv, p, levels=1)
+    states = []
+
+    def keep(info):
+        st = info["checkpoint"]()
+        if "metric_base" in st["arrays"]:
+            states.append(st)
+        return False
+
+    res = relax_droplet(cs.vertices, cs.faces, d, cs.defect_vertices, p, callback=keep)
+    assert res.status == "minimum" and res.work["rebases"] >= 1 and states
+    assert not np.array_equal(states[0]["arrays"]["metric_base"], states[0]["arrays"]["base"])
+    for st in (states[0], states[-1]):
+        again = relax_droplet(cs.vertices, cs.faces, d, cs.defect_vertices, p, state=st)
+        assert np.array_equal(again.x, res.x) and again.nit == res.nit
+        assert again.stability["lambda_min"] == res.stability["lambda_min"]
+    old = relaxation.FACTOR_KEEP
+    try:
+        relaxation.FACTOR_KEEP = 0.0                  # every re-base refactorises
+        ref = relax_droplet(cs.vertices, cs.faces, d, cs.defect_vertices, p)
+    finally:
+        relaxation.FACTOR_KEEP = old
+    assert ref.status == "minimum"
+    assert abs(ref.fun - res.fun) < 1e-12 * abs(res.fun)
+    assert abs(ref.stability["lambda_min"] / res.stability["lambda_min"] - 1) < 1e-6

@@ -320,6 +320,35 @@ def test_metric_inverse_lives_in_the_constraint_space_and_is_symmetric():
     assert m.Y.shape[1] == 7    # volume + 3 translations + 3 rotations (a faceted shape keeps them)
 
 
+def test_a_kept_factorisation_is_the_old_bases_preconditioner_on_the_new_bases_constraints():
+    """``BendingMetric(reuse=old)``: ``solve`` applies the old base's ``P`` (so on the same base it is
+    bit-identical to a fresh metric), projected P-orthogonally onto the new base's S; ``M`` and the
+    constraints are the new base's; a metric of another free set is refused."""
+    t = make_template("icosahedron", n_vertices=642)
+    X, F = t.mesh.vertices, t.mesh.faces
+    p = Parameters(0.5, 3.0, 0.0, 0.0)
+    rng = np.random.default_rng(3)
+    old = BendingMetric(X, F, geo.vertex_normals(X, F), p)
+    same = BendingMetric(X, F, geo.vertex_normals(X, F), p, reuse=old)
+    g = rng.standard_normal(len(X))
+    assert np.array_equal(same.solve(g), old.solve(g))
+    X2 = X + 0.02 * rng.standard_normal(X.shape)
+    N2 = geo.vertex_normals(X2, F)
+    kept, fresh = BendingMetric(X2, F, N2, p, reuse=old), BendingMetric(X2, F, N2, p)
+    assert np.array_equal(kept.M, fresh.M) and np.array_equal(kept.Y, fresh.Y)
+    d = kept.solve(g)
+    assert np.abs(kept.MY.T @ d).max() < 1e-12 * np.abs(d).max()          # in the new base's S
+    h = rng.standard_normal(len(X))
+    assert abs(h @ kept.solve(g) - g @ kept.solve(h)) < 1e-10 * abs(h @ kept.solve(g))
+    # the old P: its unconstrained inverse is the old metric's, not the fresh one's
+    assert np.array_equal(kept.solve_unconstrained(g), old.solve_unconstrained(g))
+    assert np.abs(fresh.solve_unconstrained(g) - old.solve_unconstrained(g)).max() > 1e-6
+    free = np.ones(len(X), bool)
+    free[:5] = False
+    with pytest.raises(ValueError, match="free set"):
+        BendingMetric(X2, F, N2, p, free=free, reuse=old)
+
+
 def test_metric_conditions_the_sphere_hessian_independently_of_resolution():
     """cond(P_S⁻¹ H) on S, dense, on relaxed geodesic spheres of 362 and 1,442 vertices at r 0.5, Γ 3.
 

@@ -142,10 +142,14 @@ class BendingMetric:
         Elimination order to reuse (else nested dissection of the free graph).
     stretching : bool
         The energy has a stretching term (adds ``Υ r²`` to ``c``).
+    reuse : BendingMetric, optional
+        A metric of the same mesh, free set and ``α`` whose factorisation is kept: ``P`` is then the
+        one of ``reuse``'s base (a preconditioner a re-base within the quadratic basin does not need
+        to refactorise), while ``M``, the constraints and the projections are this base's.
     """
 
     def __init__(self, vertices, faces, normals, params, free=None, wall=False, volume=True, order=None,
-                 stretching=False):
+                 stretching=False, reuse=None):
         X = np.ascontiguousarray(vertices, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.int64)
         n = len(X)
@@ -157,19 +161,26 @@ class BendingMetric:
         tau = max(gamma * r * r - 4.0 * r, 2.0 * np.sqrt(c))
         disc = max(tau * tau - 4.0 * c, 0.0)
         self.alphas = (0.5 * (tau + np.sqrt(disc)), 0.5 * (tau - np.sqrt(disc)))
-        L = geo.cotan_laplacian(X, f)
         fr = self.free
-        Lf = L[fr][:, fr]
-        Mf = sp.diags(self.M[fr])
-        self.order = _graph_order(X, f, fr if not fr.all() else None) if order is None else order
-        same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
-        if same:
-            self._f1 = self._f2 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
-        else:      # the two factors side by side on two threads (same digits)
-            self._f1, self._f2 = spd_factor_pair((Lf + self.alphas[0] * Mf).tocsc(),
-                                                 (Lf + self.alphas[1] * Mf).tocsc(), self.order)
-        self._free_order = np.flatnonzero(fr)[self._f1.order]
-        self._M_order = np.ascontiguousarray(self.M[self._free_order])
+        if reuse is not None:
+            if reuse.n != n or not np.array_equal(reuse.free, fr) or reuse.alphas != self.alphas:
+                raise ValueError("reuse: the metric to keep the factorisation of has another mesh size, free set or "
+                                 f"alphas ({reuse.n} vertices, alphas {reuse.alphas}; here {n}, {self.alphas})")
+            self.order, self._f1, self._f2 = reuse.order, reuse._f1, reuse._f2
+            self._free_order, self._M_order = reuse._free_order, reuse._M_order
+        else:
+            L = geo.cotan_laplacian(X, f)
+            Lf = L[fr][:, fr]
+            Mf = sp.diags(self.M[fr])
+            self.order = _graph_order(X, f, fr if not fr.all() else None) if order is None else order
+            same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
+            if same:
+                self._f1 = self._f2 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
+            else:      # the two factors side by side on two threads (same digits)
+                self._f1, self._f2 = spd_factor_pair((Lf + self.alphas[0] * Mf).tocsc(),
+                                                     (Lf + self.alphas[1] * Mf).tocsc(), self.order)
+            self._free_order = np.flatnonzero(fr)[self._f1.order]
+            self._M_order = np.ascontiguousarray(self.M[self._free_order])
         self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
         self.MY = self.M[:, None] * self.Y
         self._PC = self.solve_unconstrained(self.MY)

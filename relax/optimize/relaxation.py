@@ -91,6 +91,11 @@ FLOOR_SHIFT = (0.25, -0.15, 0.0)
 REGRADE_BELOW = 0.25
 REGRADE_FRACTION = 0.25
 MAX_REGRADES = 2
+#: a re-base in the quadratic basin (onto the shape's own normals, before a certificate) keeps the metric's
+#: factorisation while no vertex has moved more than this many mean edges from where it was factorised: the
+#: preconditioner P of a base that close (M, the constraints and the certificate's metric are the new
+#: base's); farther, or on a large-step re-base, P is refactorised (0.23 s of 0.3 at 40,962 vertices)
+FACTOR_KEEP = 0.25
 #: an edge shorter than this fraction of the longest the resolution allows at its ends is crowded: with refinement
 #: on, an upkeep collapses it first (:func:`relax.mesh.refine.collapse_crowded`)
 CROWDED = 0.125
@@ -247,6 +252,7 @@ class Relaxation:
         self.seconds0 = 0.0
         self._mesh_key = None
         self._order = None
+        self._factor_base = None      # (n, 3) the base the metric's factorisation is of (a basin re-base keeps it)
         self._floor_probe = None      # ((iteration, force density), floor): the last floor measurement
         self._colouring = None
         self._assembly_index = None   # (colouring, assembly_index of it): what the assembly reads, per mesh
@@ -307,11 +313,13 @@ class Relaxation:
             return self._order
         return None
 
-    def _build(self, base, stress_solver=None, stress_state=None):
+    def _build(self, base, stress_solver=None, stress_state=None, keep_factor=False, factor_base=None):
         """Objective and metric on a new base.
 
         On the same mesh (a re-base: ``stress_solver`` given) the stress solver, the metric's
         elimination order and the Hessian colouring are kept; after an upkeep they are rebuilt.
+        ``keep_factor``: a re-base in the quadratic basin keeps the metric's factorisation (within
+        :data:`FACTOR_KEEP`); ``factor_base``: the base a restored run's factorisation is of.
         """
         stress_perm = None
         same_mesh = stress_solver is not None or (self._mesh_key is not None and self._mesh_key == self.faces.tobytes())
@@ -333,8 +341,16 @@ class Relaxation:
         if self.opt.refine:
             cap = max(STEP_CAP * self.opt.target, 1.01 * self.resolution(self.obj.base, cores=False)[0])
             self.obj.admissible = lambda P: self.resolution(P, cores=False)[0] <= cap
-        self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params,
-                                    wall=self.obj.wall, stretching=self.obj.use_stress, order=self._order)
+        kw = dict(wall=self.obj.wall, stretching=self.obj.use_stress)
+        reuse = None
+        if factor_base is not None:
+            reuse = BendingMetric(factor_base, self.faces, self.obj.normals, self.params, order=self._order, **kw)
+        elif (keep_factor and same_mesh and self._factor_base is not None and self._factor_base.shape == base.shape
+              and float(np.max(np.abs(base - self._factor_base))) <= FACTOR_KEEP * self.edge0):
+            reuse, factor_base = self.metric, self._factor_base
+        self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
+                                    reuse=reuse, **kw)
+        self._factor_base = np.array(self.obj.base if factor_base is None else factor_base, dtype=np.float64)
         self._order = self.metric.order
         self._metric_free = None
 
@@ -673,9 +689,10 @@ class Relaxation:
         return self._adopt(rr, faces, dv, P, "regrade", h, h2, e_before)
 
     # -- changes of base and mesh ----------------------------------------------
-    def rebase(self):
-        """New base = the current shape (same mesh, no energy change)."""
-        self._build(self.physical(), stress_solver=self.obj.stress_solver)
+    def rebase(self, keep_factor=False):
+        """New base = the current shape (same mesh, no energy change); ``keep_factor``: a re-base in the
+        quadratic basin, which keeps the metric's factorisation (:data:`FACTOR_KEEP`)."""
+        self._build(self.physical(), stress_solver=self.obj.stress_solver, keep_factor=keep_factor)
         self._fresh_point()
         self.work.rebases += 1
 
@@ -981,11 +998,11 @@ class Relaxation:
         self._log("newton")
         if fdt > 10.0 * max(fd, o.newton_switch):   # far from the quadratic basin again
             ctl.phase = "lbfgs"
-        elif fdt <= o.newton_switch and fdt > o.gtol and self._needs_rebase():
+        elif o.certify and fdt <= o.newton_switch and fdt > o.gtol and self._needs_rebase():
             # in the quadratic basin (this step took the force density below newton_switch):
             # finish on the shape's own normals, so Newton converges once, on the base that
             # is certified, instead of converging, re-basing and polishing again
-            self.rebase()
+            self.rebase(keep_factor=True)
             return
         if float(np.max(np.abs(st.x))) > o.rebase:
             self.rebase()
@@ -1185,8 +1202,9 @@ class Relaxation:
             return ev
         fd = self.gnorm()
         if fd <= o.gtol or (self.ctl.floor is not None and fd <= self.ctl.floor * (1 + 1e-12)):
-            if self._needs_rebase():
-                self.rebase()   # certify along the shape's own normals; Newton polishes on the new base
+            if o.certify and self._needs_rebase():
+                # certify along the shape's own normals; Newton polishes on the new base
+                self.rebase(keep_factor=True)
                 ctl.phase = "newton"
                 return None
             return self.at_stationary_point()
@@ -1220,6 +1238,8 @@ class Relaxation:
             # the metric's elimination order comes from the positions where this mesh was first
             # factorised (it is kept across re-bases): a resumed run must use the same one
             arrays["metric_order"] = np.array(self._order)
+        if self._factor_base is not None and not np.array_equal(self._factor_base, self.obj.base):
+            arrays["metric_base"] = np.array(self._factor_base)   # a basin re-base kept the factorisation
         if self.eig_start is not None:
             arrays["eig_start"] = np.array(self.eig_start)
         for k, a in self.lstate.to_arrays().items():
@@ -1258,7 +1278,8 @@ class Relaxation:
         if "metric_order" in a:
             self._mesh_key = self.faces.tobytes()
             self._order, self._colouring = np.array(a["metric_order"], dtype=np.int64), None
-        self._build(np.array(a["base"], dtype=np.float64), stress_state=state.get("stretching"))
+        self._build(np.array(a["base"], dtype=np.float64), stress_state=state.get("stretching"),
+                    factor_base=np.array(a["metric_base"], dtype=np.float64) if "metric_base" in a else None)
         if "eig_start" in a:
             self.eig_start = np.array(a["eig_start"], dtype=np.float64)
         self.lstate = LBFGSState.from_arrays({k[6:]: v for k, v in a.items() if k.startswith("lbfgs_")})
