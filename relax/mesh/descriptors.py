@@ -185,8 +185,8 @@ def _hull_deficit(v, topo, normal, V):
     return max(0.0, 1.0 - V / float(ConvexHull(v).volume))
 
 
-def _analysis(v, f, V, R):
-    topo = Topology(f, len(v))
+def _analysis(v, f, V, R, topo=None):
+    topo = Topology(f, len(v)) if topo is None else topo
     frames = _face_frames(v, f)
     groups, frac = _facet_groups(topo, frames, FACET_CURVATURE, FACET_MIN_AREA)
     inertia = principal_inertia(v, f) / (V * R**2)
@@ -195,7 +195,7 @@ def _analysis(v, f, V, R):
             "inertia_1": float(inertia[0]), "inertia_2": float(inertia[1]), "inertia_3": float(inertia[2])}
 
 
-def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True):
+def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True, topology=None):
     """Descriptors of a closed surface (see the module docstring).
 
     Parameters
@@ -207,6 +207,8 @@ def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True):
     analysis : bool
         Add the shape analysis (:data:`ANALYSIS_KEYS`: facets, convex-hull deficit, principal
         moments), which :func:`classify_shape` needs; off for the relaxer's periodic checks.
+    topology : relax.mesh.topology.Topology, optional
+        Of ``faces``, if already built (the relaxer keeps one per mesh).
 
     Returns
     -------
@@ -250,7 +252,7 @@ def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True):
             v[np.asarray(faces)[:, 0]] - v[np.asarray(faces)[:, 1]], axis=1))),
     }
     if analysis:
-        out.update(_analysis(v, np.asarray(faces, dtype=np.int64), float(V), R))
+        out.update(_analysis(v, np.asarray(faces, dtype=np.int64), float(V), R, topology))
     return out
 
 

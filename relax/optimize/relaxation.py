@@ -247,6 +247,7 @@ class Relaxation:
         self._block_k = 0             # how many of its columns are the wanted modes
         self._block_normals = None    # (n, 3) the base normals they are displacements along
         self._descriptors = None      # (P, faces, descriptors) of the last shape_descriptors call (descriptors())
+        self._topology = None         # Topology of the current faces (for the descriptors)
         self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
@@ -703,7 +704,11 @@ class Relaxation:
         kept = self._descriptors
         if kept is not None and kept[1] is self.faces and np.array_equal(kept[0], P):
             return dict(kept[2])
-        desc = shape_descriptors(P, self.faces)
+        if self._topology is None or self._topology.faces is not self.faces:
+            from ..mesh.topology import Topology
+
+            self._topology = Topology(self.faces, len(P))     # (its edges and wings: a third of the cost)
+        desc = shape_descriptors(P, self.faces, topology=self._topology)
         self._descriptors = (np.array(P, dtype=np.float64), self.faces, desc)
         return dict(desc)
 

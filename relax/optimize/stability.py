@@ -343,9 +343,10 @@ def harmonic_degrees(vertices, vectors, areas, lmax=8):
     out = np.zeros((V.shape[1], lmax + 1))
     tot = np.einsum("ij,ij->j", V, areas[:, None] * V)
     for l in range(lmax + 1):
+        # the M-norm² of the degree-l part B_l c_l is c_lᵀ (B_lᵀ M B_l) c_l: a block of the Gram matrix
         sel = deg == l
-        Bl = B[:, sel] @ coef[sel]
-        out[:, l] = np.einsum("ij,ij->j", Bl, areas[:, None] * Bl) / np.where(tot > 0, tot, 1.0)
+        c = coef[sel]
+        out[:, l] = np.einsum("ij,ij->j", c, G[np.ix_(sel, sel)] @ c) / np.where(tot > 0, tot, 1.0)
     return out
 
 
