@@ -122,8 +122,8 @@ def test_bad_coarse_to_fine_fails_before_work(tmp_path, kw, message):
 def test_coarse_to_fine_run_is_the_direct_runs_minimum_in_fewer_fine_iterations(tmp_path):
     """642 -> 2562 vertices against the 2562 template relaxed directly (r 0.5, Γ 3): the same certified
     sphere (the continuum minimum on two meshes of the same count: measured 5.6e-6 apart in E, 3e-5 in
-    λ_2), the fine level in 4 iterations (13 direct); the levels are in the summary; an interrupted
-    fine level resumes bit for bit."""
+    λ_2), the fine level in 4 iterations (13 direct), its certificate started from the first level's modes; the
+    levels are in the summary; an interrupted fine level resumes bit for bit."""
     direct, _ = run_relaxation(RunConfig(**_cfg(tmp_path, out=str(tmp_path / "d"), vertices=2562)),
                                handle_signals=False)
     c2f = RunConfig(**_cfg(tmp_path, out=str(tmp_path / "c"), vertices=2562, start_vertices=642))
@@ -134,7 +134,11 @@ def test_coarse_to_fine_run_is_the_direct_runs_minimum_in_fewer_fine_iterations(
     assert abs(res.stability["lambda_min"] / direct.stability["lambda_min"] - 1) < 1e-3
     assert res.nit <= direct.nit // 2, (res.nit, direct.nit)
     levels = summ["source"]["coarse_to_fine"]["levels"]
-    assert [lv["vertices"] for lv in levels] == [642] and levels[0]["status"] == "stationary"
+    # the first level is certified, and its block, carried onto the fine mesh, starts the fine certificate:
+    # it is decided in fewer iterations than from the direct run's random block (checked from the fifth)
+    assert [lv["vertices"] for lv in levels] == [642] and levels[0]["status"] == "minimum"
+    assert res.stability["iterations"] < direct.stability["iterations"], \
+        (res.stability["iterations"], direct.stability["iterations"])
     part = RunConfig(**_cfg(tmp_path, out=str(tmp_path / "p"), vertices=2562, start_vertices=642))
     _, s_part = run_relaxation(part, stop_after=max(res.nit // 2, 1), handle_signals=False)
     assert s_part["status"] == "interrupted"

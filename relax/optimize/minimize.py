@@ -418,6 +418,10 @@ class CoarseStart:
         The last coarse level's result.
     stopped : bool
         A coarse level did not end stationary (its ``result`` is then the run's outcome).
+    modes : (n, b) float64 or None
+        The first level's certificate block carried onto the fine start mesh (linear interpolation
+        at each subdivision): the start of the fine level's eigensolver (``relax_droplet(...,
+        modes=...)``); None without a certificate, or when a level's upkeep changed its mesh.
     """
 
     vertices: np.ndarray
@@ -426,15 +430,24 @@ class CoarseStart:
     levels: list
     result: RelaxResult
     stopped: bool = False
+    modes: np.ndarray | None = None
 
 
 def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters, options=None, *, levels):
     """Relax, subdivide, relax ... ``levels`` times: the start of a fine relaxation (Surface Evolver's practice).
 
-    Each coarse level is relaxed on its own uniform mesh (``refine`` and the certificate off: a
-    coarse level only carries the shape to the next), then subdivided (:func:`subdivide_result`).
-    The fine level, ``4^levels`` times the triangles, is the caller's :func:`relax_droplet`: its
-    iterations are the few a nearly relaxed shape needs, and its certificate is the run's.
+    Each coarse level is relaxed on its own uniform mesh (``refine`` off: a coarse level only
+    carries the shape to the next), then subdivided (:func:`subdivide_result`).  The fine level,
+    ``4^levels`` times the triangles, is the caller's :func:`relax_droplet`: its iterations are the
+    few a nearly relaxed shape needs, and its certificate is the run's.
+
+    The coarse levels are not certified, except the first when ``options.certify`` is on: its
+    certificate (without an escape: a saddle is left to the fine level) costs little on the coarsest
+    mesh, and its block, carried onto the fine mesh (:attr:`CoarseStart.modes`), starts the fine
+    level's eigensolver, which is then tested from its first iteration (at 40,962 vertices, 3
+    iterations and 49 Hessian products instead of 5 and 73 from a random block).  A level ends
+    ``stationary`` (``minimum``, ``saddle`` or ``marginal`` for the certified one) or stops the
+    run.
 
     Parameters
     ----------
@@ -463,17 +476,27 @@ def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters
     """
     if int(levels) != levels or levels < 1:
         raise ValueError(f"levels must be a whole number >= 1, got {levels!r}")
+    from ..mesh.refine import prolong_uniform
+
     o = RelaxOptions() if options is None else options
     coarse = replace(o, certify=False, refine=False)
+    first = replace(coarse, certify=o.certify, escape=False)
     V, F, dv = vertices, faces, defect_vertices
     recs = []
+    modes = None          # (block, the faces it lives on)
     # without stretching (Υ 0) a coarse level needs no stress solve: its records' E_S is not wanted
     d = defects if params.upsilon > 0 else None
-    for _ in range(int(levels)):
-        res = relax_droplet(V, F, d, dv, params, coarse)
+    for level in range(int(levels)):
+        res = relax_droplet(V, F, d, dv, params, first if level == 0 else coarse)
         recs.append({"vertices": int(len(V)), "status": res.status, "iterations": int(res.nit), "E": float(res.fun),
                      "gnorm": float(res.gnorm), "seconds": float(res.seconds)})
-        if res.status != "stationary":
+        if res.status not in ("stationary", "minimum", "saddle", "marginal"):
             return CoarseStart(res.x, res.faces, res.defect_vertices, recs, res, stopped=True)
+        if level == 0 and res.warm is not None and res.warm.modes is not None and len(res.warm.modes) == len(res.x):
+            modes = (res.warm.modes, res.faces)
+        if modes is not None:      # onto the subdivision of the level's mesh (if no upkeep changed it)
+            modes = (prolong_uniform(modes[0], res.faces), None) if np.array_equal(modes[1], res.faces) else None
         V, F, dv = subdivide_result(res, defects, o, wall=params.pi > 0)
-    return CoarseStart(V, F, dv, recs, res)
+        if modes is not None:
+            modes = (modes[0], F)
+    return CoarseStart(V, F, dv, recs, res, modes=None if modes is None else modes[0])

@@ -459,7 +459,8 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
             res = prep.coarse.result      # a coarse level ended the run (not stationary): its outcome
         else:
             res = relax_droplet(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
-                                config.options(), state=state, callback=callback)
+                                config.options(), state=state, callback=callback,
+                                modes=None if prep.coarse is None else prep.coarse.modes)
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
