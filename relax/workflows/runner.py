@@ -353,7 +353,10 @@ def _summary(prep: Prepared, res, extra=None):
 
 def _write_outputs(prep: Prepared, res, out: Path, fields_fn):
     v, f = res.x, res.faces
-    write_vtu(out / "final.vtu", v, f, fields_fn(v, f, res.defect_vertices, stress=res.stress), overwrite=True)
+    # raw binary, like the run's snapshots of the same mesh beside it (zlib, a third of the size, took 0.13 s
+    # at 40,962 vertices and seconds at 655,362; the folder already holds tens of raw frames)
+    write_vtu(out / "final.vtu", v, f, fields_fn(v, f, res.defect_vertices, stress=res.stress), overwrite=True,
+              compress=False)
     png = None
     if prep.config.render:
         try:
