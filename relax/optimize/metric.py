@@ -37,13 +37,15 @@ rotation about z remain.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.sparse as sp
 
 from ..energy.volume import volume_and_gradient
 from ..mesh import geometry as geo
 from ..mesh.base import unique_edges
-from ..linalg.factor import SPDFactor, spd_factor_pair
+from ..linalg.factor import SPDFactor, side_executor, side_threads_allowed, spd_factor_pair
 from ..linalg.ordering import nested_dissection_order
 
 __all__ = ["BendingMetric", "constraint_basis"]
@@ -146,10 +148,15 @@ class BendingMetric:
         A metric of the same mesh, free set and ``α`` whose factorisation is kept: ``P`` is then the
         one of ``reuse``'s base (a preconditioner a re-base within the quadratic basin does not need
         to refactorise), while ``M``, the constraints and the projections are this base's.
+    background : bool
+        Factorise on the side threads (:func:`relax.linalg.factor.side_executor`; only from the main
+        thread of a process allowed two): the constructor returns once the matrices are ordered, and the
+        first solve waits for the factors, so the caller's next work (a relaxation's first evaluation and
+        start record) runs beside SuperLU.  The same factors, the same digits.
     """
 
     def __init__(self, vertices, faces, normals, params, free=None, wall=False, volume=True, order=None,
-                 stretching=False, reuse=None):
+                 stretching=False, reuse=None, background=False):
         X = np.ascontiguousarray(vertices, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.int64)
         n = len(X)
@@ -166,6 +173,7 @@ class BendingMetric:
             if reuse.n != n or not np.array_equal(reuse.free, fr) or reuse.alphas != self.alphas:
                 raise ValueError("reuse: the metric to keep the factorisation of has another mesh size, free set or "
                                  f"alphas ({reuse.n} vertices, alphas {reuse.alphas}; here {n}, {self.alphas})")
+            reuse._factors_ready()
             self.order, self._f1, self._f2 = reuse.order, reuse._f1, reuse._f2
             self._free_order, self._M_order = reuse._free_order, reuse._M_order
         else:
@@ -174,21 +182,39 @@ class BendingMetric:
             Mf = sp.diags(self.M[fr])
             self.order = _graph_order(X, f, fr if not fr.all() else None) if order is None else order
             same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
-            if same:
-                self._f1 = self._f2 = SPDFactor((Lf + self.alphas[0] * Mf).tocsc(), self.order)
+            A1 = (Lf + self.alphas[0] * Mf).tocsc()
+            A2 = None if same else (Lf + self.alphas[1] * Mf).tocsc()
+            if background and side_threads_allowed() and threading.current_thread() is threading.main_thread():
+                ex = side_executor()
+                self._pending = (ex.submit(SPDFactor, A1, self.order),
+                                 None if A2 is None else ex.submit(SPDFactor, A2, self.order))
+            elif same:
+                self._set_factors(SPDFactor(A1, self.order), None)
             else:      # the two factors side by side on two threads (same digits)
-                self._f1, self._f2 = spd_factor_pair((Lf + self.alphas[0] * Mf).tocsc(),
-                                                     (Lf + self.alphas[1] * Mf).tocsc(), self.order)
-            self._free_order = np.flatnonzero(fr)[self._f1.order]
-            self._M_order = np.ascontiguousarray(self.M[self._free_order])
+                self._set_factors(*spd_factor_pair(A1, A2, self.order))
         self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
         self.MY = self.M[:, None] * self.Y
-        self._PC = self.solve_unconstrained(self.MY)
-        self._CPC = self.MY.T @ self._PC
+        self._PC = self._CPC = None         # P⁻¹ M Y and Yᵀ M P⁻¹ M Y, on the first constrained solve
+
+    _pending = None     # futures of the factors being made on the side threads (``background``)
+
+    def _set_factors(self, f1, f2):
+        self._f1 = f1
+        self._f2 = f1 if f2 is None else f2
+        self._free_order = np.flatnonzero(self.free)[f1.order]
+        self._M_order = np.ascontiguousarray(self.M[self._free_order])
+
+    def _factors_ready(self):
+        """Wait for a background factorisation (its error, if any, is raised here)."""
+        if self._pending is not None:
+            p1, p2 = self._pending
+            self._pending = None
+            self._set_factors(p1.result(), None if p2 is None else p2.result())
 
     # -- P^-1 ------------------------------------------------------------------
     def solve_unconstrained(self, g):
         """``P⁻¹ g`` on the free vertices (zero on held ones), (n,) or (n, r)."""
+        self._factors_ready()
         g = np.asarray(g, dtype=np.float64)
         idx = self._free_order          # free vertices in elimination order
         B = np.ascontiguousarray(g[idx].reshape(len(idx), -1))
@@ -204,6 +230,9 @@ class BendingMetric:
         w = self.solve_unconstrained(g)
         if self.Y.shape[1] == 0:
             return w
+        if self._PC is None:
+            self._PC = self.solve_unconstrained(self.MY)
+            self._CPC = self.MY.T @ self._PC
         mu = np.linalg.solve(self._CPC, self.MY.T @ w)
         return w - self._PC @ mu
 

@@ -349,8 +349,9 @@ class Relaxation:
         elif (keep_factor and same_mesh and self._factor_base is not None and self._factor_base.shape == base.shape
               and float(np.max(np.abs(base - self._factor_base))) <= FACTOR_KEEP * self.edge0):
             reuse, factor_base = self.metric, self._factor_base
+        # factorised on the side threads while the caller evaluates the new base (the first solve waits)
         self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
-                                    reuse=reuse, **kw)
+                                    reuse=reuse, background=True, **kw)
         self._factor_base = np.array(self.obj.base if factor_base is None else factor_base, dtype=np.float64)
         self._order = self.metric.order
         self._metric_free = None
