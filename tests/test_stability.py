@@ -349,6 +349,26 @@ def test_a_kept_factorisation_is_the_old_bases_preconditioner_on_the_new_bases_c
         BendingMetric(X2, F, N2, p, free=free, reuse=old)
 
 
+@pytest.mark.parametrize("params", [Parameters(0.5, 3.0), Parameters(0.5, 30.0)])
+def test_a_background_factorisation_gives_the_same_digits(params):
+    """``BendingMetric(background=True)`` (one factor at r 0.5, Γ 3; two at Γ 30, where α₁ ≠ α₂):
+    the constructor returns before the factors exist (the side threads make them) and the solves equal
+    those of a metric factorised in place, bit for bit."""
+    import numba
+
+    t = make_template("icosahedron", n_vertices=2562)
+    X, F = t.mesh.vertices, t.mesh.faces
+    N = geo.vertex_normals(X, F)
+    g = np.random.default_rng(4).standard_normal((len(X), 3))
+    here = BendingMetric(X, F, N, params, stretching=params.upsilon > 0)
+    bg = BendingMetric(X, F, N, params, stretching=params.upsilon > 0, background=True)
+    assert (here._f1 is here._f2) == (params.gamma == 3.0)          # one factor, or two
+    if numba.get_num_threads() >= 2:
+        assert bg._pending is not None
+    assert np.array_equal(bg.solve(g), here.solve(g)) and np.array_equal(bg.solve(g[:, 0]), here.solve(g[:, 0]))
+    assert bg._pending is None
+
+
 def test_metric_conditions_the_sphere_hessian_independently_of_resolution():
     """cond(P_S⁻¹ H) on S, dense, on relaxed geodesic spheres of 362 and 1,442 vertices at r 0.5, Γ 3.
 
