@@ -174,29 +174,54 @@ class BendingMetric:
                 raise ValueError("reuse: the metric to keep the factorisation of has another mesh size, free set or "
                                  f"alphas ({reuse.n} vertices, alphas {reuse.alphas}; here {n}, {self.alphas})")
             reuse._factors_ready()
-            self.order, self._f1, self._f2 = reuse.order, reuse._f1, reuse._f2
+            self._order, self._f1, self._f2 = reuse.order, reuse._f1, reuse._f2
             self._free_order, self._M_order = reuse._free_order, reuse._M_order
         else:
             L = geo.cotan_laplacian(X, f)
             Lf = L[fr][:, fr]
             Mf = sp.diags(self.M[fr])
-            self.order = _graph_order(X, f, fr if not fr.all() else None) if order is None else order
             same = abs(self.alphas[0] - self.alphas[1]) <= 1e-12 * self.alphas[0]
             A1 = (Lf + self.alphas[0] * Mf).tocsc()
             A2 = None if same else (Lf + self.alphas[1] * Mf).tocsc()
+            keep = fr if not fr.all() else None
             if background and side_threads_allowed() and threading.current_thread() is threading.main_thread():
-                ex = side_executor()
-                self._pending = (ex.submit(SPDFactor, A1, self.order),
-                                 None if A2 is None else ex.submit(SPDFactor, A2, self.order))
-            elif same:
-                self._set_factors(SPDFactor(A1, self.order), None)
-            else:      # the two factors side by side on two threads (same digits)
-                self._set_factors(*spd_factor_pair(A1, A2, self.order))
+                # the elimination order too, then the factors (the second one beside the first)
+                self._order_made = threading.Event()
+                self._pending = side_executor().submit(self._order_and_factors, X, f, keep, order, A1, A2)
+            else:
+                self._order = _graph_order(X, f, keep) if order is None else order
+                if same:
+                    self._set_factors(SPDFactor(A1, self._order), None)
+                else:      # the two factors side by side on two threads (same digits)
+                    self._set_factors(*spd_factor_pair(A1, A2, self._order))
         self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
         self.MY = self.M[:, None] * self.Y
         self._PC = self._CPC = None         # P⁻¹ M Y and Yᵀ M P⁻¹ M Y, on the first constrained solve
 
-    _pending = None     # futures of the factors being made on the side threads (``background``)
+    _pending = None     # the future of the order and factors being made on the side threads (``background``)
+
+    @property
+    def order(self):
+        """(n_free,) int64: the elimination order (of a background factorisation: once it is made; the
+        factors may still be under way)."""
+        if self._pending is not None:
+            self._order_made.wait()
+            if self._order is None:           # the order's step failed: its error
+                self._factors_ready()
+        return self._order
+
+    _order = None
+
+    def _order_and_factors(self, X, faces, keep, order, A1, A2):
+        """A side thread's share of a background factorisation: ``(factor 1, factor 2's future or None)``,
+        the order made first when none is given (and published at once); the second factor runs on the
+        other side thread."""
+        try:
+            self._order = _graph_order(X, faces, keep) if order is None else order
+        finally:
+            self._order_made.set()
+        f2 = None if A2 is None else side_executor().submit(SPDFactor, A2, self._order)
+        return SPDFactor(A1, self._order), f2
 
     def _set_factors(self, f1, f2):
         self._f1 = f1
@@ -207,9 +232,9 @@ class BendingMetric:
     def _factors_ready(self):
         """Wait for a background factorisation (its error, if any, is raised here)."""
         if self._pending is not None:
-            p1, p2 = self._pending
-            self._pending = None
-            self._set_factors(p1.result(), None if p2 is None else p2.result())
+            pending, self._pending = self._pending, None
+            f1, f2 = pending.result()
+            self._set_factors(f1, None if f2 is None else f2.result())
 
     # -- P^-1 ------------------------------------------------------------------
     def solve_unconstrained(self, g):

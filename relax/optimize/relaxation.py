@@ -252,7 +252,8 @@ class Relaxation:
         self.stability = None
         self.seconds0 = 0.0
         self._mesh_key = None
-        self._order = None
+        self._order_value = None
+        self._order_of = None         # a metric whose elimination order is (or is being) made: _order's source
         self._factor_base = None      # (n, 3) the base the metric's factorisation is of (a basin re-base keeps it)
         self._floor_probe = None      # ((iteration, force density), floor): the last floor measurement
         self._colouring = None
@@ -261,6 +262,17 @@ class Relaxation:
         self._resolved_at = -1
 
     # -- set-up --------------------------------------------------------------
+    @property
+    def _order(self):
+        """The metric's elimination order on the current mesh (kept across re-bases), or None."""
+        if self._order_of is not None:
+            self._order_value, self._order_of = self._order_of.order, None
+        return self._order_value
+
+    @_order.setter
+    def _order(self, value):
+        self._order_value, self._order_of = value, None
+
     @property
     def modes(self):
         """``(vectors (n, k), normals (n, 3))``: the last certificate's wanted modes (the first columns of
@@ -353,7 +365,8 @@ class Relaxation:
         self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
                                     reuse=reuse, background=True, **kw)
         self._factor_base = np.array(self.obj.base if factor_base is None else factor_base, dtype=np.float64)
-        self._order = self.metric.order
+        # its order once it is made: a background factorisation's, on first use (record_perm, a checkpoint)
+        self._order_of = self.metric
         self._metric_free = None
 
     def lbfgs_options(self):
