@@ -259,6 +259,7 @@ class Relaxation:
         self._colouring = None
         self._assembly_index = None   # (colouring, assembly_index of it): what the assembly reads, per mesh
         self._edge_cache = None
+        self._resolution_kept = None  # (P, faces, (per-edge |H| x edge, edge lengths)) of the last resolution()
         self._resolved_at = -1
 
     # -- set-up --------------------------------------------------------------
@@ -498,7 +499,14 @@ class Relaxation:
         faces = self.faces if faces is None else faces
         dv = self.dv if dv is None else dv
         E = self._edges(faces)
-        per_edge, L = edge_curvature(P, faces, E)
+        kept = self._resolution_kept
+        if kept is not None and kept[1] is faces and kept[0].shape == P.shape and np.array_equal(kept[0], P):
+            per_edge, L = kept[2]
+        else:
+            # kept for the next call at the same shape (an iteration's check after the evaluation's
+            # admissibility test of the same point: 5-7 ms each at 40,962 vertices)
+            per_edge, L = edge_curvature(P, faces, E)
+            self._resolution_kept = (np.array(P, dtype=np.float64), faces, (per_edge, L))
         h = float(np.max(per_edge))
         ok = True
         field = self._size_field(CORE_SLACK) if cores else None
