@@ -149,10 +149,11 @@ class BendingMetric:
         one of ``reuse``'s base (a preconditioner a re-base within the quadratic basin does not need
         to refactorise), while ``M``, the constraints and the projections are this base's.
     background : bool
-        Factorise on the side threads (:func:`relax.linalg.factor.side_executor`; only from the main
-        thread of a process allowed two): the constructor returns once the matrices are ordered, and the
-        first solve waits for the factors, so the caller's next work (a relaxation's first evaluation and
-        start record) runs beside SuperLU.  The same factors, the same digits.
+        Order and factorise on the side threads (:func:`relax.linalg.factor.side_executor`; only from
+        the main thread of a process allowed two): the constructor returns once the matrices are
+        assembled, :attr:`order` waits for the order and the first solve for the factors, so the
+        caller's next work (a relaxation's first evaluation and start record) runs beside nested
+        dissection and SuperLU.  The same order and factors, the same digits.
     """
 
     def __init__(self, vertices, faces, normals, params, free=None, wall=False, volume=True, order=None,
