@@ -77,6 +77,7 @@ one, and the ratio against a baseline measured in the same run:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
@@ -408,20 +409,16 @@ def _env():
                 MPLBACKEND=os.environ.get("MPLBACKEND", "Agg"))
 
 
-_BYTECODE = []
-
-
+@functools.cache
 def _warm_bytecode():
     """Compile the checkout's modules to byte code once (``compileall``), untimed: what Python does on
     the first import of each anywhere PYTHONDONTWRITEBYTECODE is unset.  Where it is set (this machine's
     environment sets it), every process would otherwise compile the package's ~100 modules from source
     again (0.06-0.08 s of a 3 s process); the numba caches are warmed the same way (an untimed run)."""
-    if not _BYTECODE:
-        import compileall
+    import compileall
 
-        for d in ("relax", "shapes"):
-            compileall.compile_dir(str(HERE.parent / d), quiet=1, workers=1)
-        _BYTECODE.append(True)
+    for d in ("relax", "shapes"):
+        compileall.compile_dir(str(HERE.parent / d), quiet=1, workers=1)
 
 
 def _wall(argv, env=None):

@@ -499,7 +499,7 @@ def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters
     first = replace(coarse, certify=o.certify, escape=False)
     V, F, dv = vertices, faces, defect_vertices
     recs = []
-    modes = None          # (block, the faces it lives on)
+    modes = on = None     # the first level's block, and the faces it lives on
     # without stretching (Υ 0) a coarse level needs no stress solve: its records' E_S is not wanted
     d = defects if params.upsilon > 0 else None
     for level in range(int(levels)):
@@ -509,10 +509,9 @@ def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters
         if res.status not in ("stationary", "minimum", "saddle", "marginal"):
             return CoarseStart(res.x, res.faces, res.defect_vertices, recs, res, stopped=True)
         if level == 0 and res.warm is not None and res.warm.modes is not None and len(res.warm.modes) == len(res.x):
-            modes = (res.warm.modes, res.faces)
+            modes, on = res.warm.modes, res.faces
         if modes is not None:      # onto the subdivision of the level's mesh (if no upkeep changed it)
-            modes = (prolong_uniform(modes[0], res.faces), None) if np.array_equal(modes[1], res.faces) else None
+            modes = prolong_uniform(modes, res.faces) if np.array_equal(on, res.faces) else None
         V, F, dv = subdivide_result(res, defects, o, wall=params.pi > 0)
-        if modes is not None:
-            modes = (modes[0], F)
-    return CoarseStart(V, F, dv, recs, res, modes=None if modes is None else modes[0])
+        on = F
+    return CoarseStart(V, F, dv, recs, res, modes=modes)

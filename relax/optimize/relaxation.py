@@ -247,7 +247,7 @@ class Relaxation:
         self._block_k = 0             # how many of its columns are the wanted modes
         self._block_normals = None    # (n, 3) the base normals they are displacements along
         self._descriptors = None      # (P, faces, descriptors) of the last shape_descriptors call (descriptors())
-        self._topology = None         # Topology of the current faces (for the descriptors)
+        self._topology = None         # (faces key, Topology) of the last mesh asked about (_topology_of)
         self.pending = None           # an event found at the start (a start mesh the budget cannot resolve)
         self.stability = None
         self.seconds0 = 0.0
@@ -258,7 +258,6 @@ class Relaxation:
         self._floor_probe = None      # ((iteration, force density), floor): the last floor measurement
         self._colouring = None
         self._assembly_index = None   # (colouring, assembly_index of it): what the assembly reads, per mesh
-        self._edge_cache = None
         self._resolution_kept = None  # (P, faces, (per-edge |H| x edge, edge lengths)) of the last resolution()
         self._resolved_at = -1
 
@@ -365,7 +364,7 @@ class Relaxation:
         # factorised on the side threads while the caller evaluates the new base (the first solve waits)
         self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
                                     reuse=reuse, background=True, **kw)
-        self._factor_base = np.array(self.obj.base if factor_base is None else factor_base, dtype=np.float64)
+        self._factor_base = self.obj.base if factor_base is None else factor_base
         # its order once it is made: a background factorisation's, on first use (record_perm, a checkpoint)
         self._order_of = self.metric
         self._metric_free = None
@@ -514,14 +513,19 @@ class Relaxation:
             ok = bool(np.all(L <= _edge_allowance(field, P, dv, E)))
         return h, ok
 
-    def _edges(self, faces):
-        """The unique edges of ``faces``, (e, 2) int64 (kept for the last mesh asked about)."""
-        from ..mesh.base import unique_edges
-
+    def _topology_of(self, faces):
+        """The :class:`~relax.mesh.topology.Topology` of ``faces``, kept for the last mesh asked about: its
+        edges serve the resolution checks, its edges and wings the shape descriptors."""
         key = faces.tobytes()
-        if self._edge_cache is None or self._edge_cache[0] != key:
-            self._edge_cache = (key, unique_edges(faces)[0])
-        return self._edge_cache[1]
+        if self._topology is None or self._topology[0] != key:
+            from ..mesh.topology import Topology
+
+            self._topology = (key, Topology(np.ascontiguousarray(faces, dtype=np.int64)))
+        return self._topology[1]
+
+    def _edges(self, faces):
+        """The unique edges of ``faces``, (e, 2) int64 (:meth:`_topology_of`)."""
+        return self._topology_of(faces).edges
 
     def _refined_mesh(self, P, faces, dv, passes=20, budget=None, coarsen=None, coarsen_edge=None):
         """Refine (and coarsen where flat) a mesh to the target: ``(RefineResult, defect vertices)``.
@@ -726,11 +730,8 @@ class Relaxation:
         kept = self._descriptors
         if kept is not None and kept[1] is self.faces and np.array_equal(kept[0], P):
             return dict(kept[2])
-        if self._topology is None or self._topology.faces is not self.faces:
-            from ..mesh.topology import Topology
-
-            self._topology = Topology(self.faces, len(P))     # (its edges and wings: a third of the cost)
-        desc = shape_descriptors(P, self.faces, topology=self._topology)
+        # the mesh's kept Topology (its edges and wings: a third of the cost at 40,962 vertices)
+        desc = shape_descriptors(P, self.faces, topology=self._topology_of(self.faces))
         self._descriptors = (np.array(P, dtype=np.float64), self.faces, desc)
         return dict(desc)
 
@@ -1265,7 +1266,7 @@ class Relaxation:
             # the metric's elimination order comes from the positions where this mesh was first
             # factorised (it is kept across re-bases): a resumed run must use the same one
             arrays["metric_order"] = np.array(self._order)
-        if self._factor_base is not None and not np.array_equal(self._factor_base, self.obj.base):
+        if self._factor_base is not None and self._factor_base is not self.obj.base:
             arrays["metric_base"] = np.array(self._factor_base)   # a basin re-base kept the factorisation
         if self.eig_start is not None:
             arrays["eig_start"] = np.array(self.eig_start)
