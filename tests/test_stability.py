@@ -304,6 +304,54 @@ def test_star_colouring_is_a_star_colouring_and_recovers_every_entry(name):
         recovery_index(pattern, colour % 3)
 
 
+def _recovery_reference(pattern, colour):
+    """The recovery index the slow, obvious way: count the colours of each row, read an entry from its
+    own row when its column is alone of its colour there, else from the mirror row."""
+    n = pattern.shape[0]
+    P = pattern.tocsr()
+    rows, cols, src_row, src_col = [], [], [], []
+    for i in range(n):
+        ri = P.indices[P.indptr[i]:P.indptr[i + 1]]
+        for j in ri:
+            rj = P.indices[P.indptr[j]:P.indptr[j + 1]]
+            rows.append(i)
+            cols.append(j)
+            if np.sum(colour[ri] == colour[j]) == 1:
+                src_row.append(i)
+                src_col.append(colour[j])
+            else:
+                assert np.sum(colour[rj] == colour[i]) == 1
+                src_row.append(j)
+                src_col.append(colour[i])
+    return tuple(np.array(a, np.int64) for a in (rows, cols, src_row, src_col))
+
+
+@pytest.mark.parametrize("name", ["sphere", "platelet"])
+def test_recovery_and_transpose_index_match_slow_references(name):
+    """The compiled recovery sources equal the row-by-row reference, the mirror positions equal a lexsort
+    of the entries by (column, row), for the star and distance-4 colourings; an unsymmetric pattern is
+    refused."""
+    import scipy.sparse as sp
+    from relax.optimize.hessian import assembly_index, recovery_index
+
+    t = make_template(name, n_vertices=642)
+    F = np.asarray(t.mesh.faces)
+    n = len(t.mesh.vertices)
+    for kind in ("star", "distance4"):
+        pattern, colour = hessian_colouring(F, n, kind=kind)
+        ref = _recovery_reference(pattern, colour)
+        for a, b in zip(recovery_index(pattern, colour), ref):
+            np.testing.assert_array_equal(a, b)
+        src, transpose = assembly_index(pattern, colour)
+        rows, cols = ref[0], ref[1]
+        np.testing.assert_array_equal(transpose, np.lexsort((rows, cols)))
+        np.testing.assert_array_equal(src, ref[2] * (colour.max() + 1) + ref[3])
+    lower = sp.tril(pattern, format="csr")
+    lower.sort_indices()
+    with pytest.raises(ValueError, match="not symmetric"):
+        assembly_index(lower, colour)          # the distance-4 colouring: every entry read from its own row
+
+
 # --------------------------------------------------------------------------- the metric
 def test_metric_inverse_lives_in_the_constraint_space_and_is_symmetric():
     t = make_template("icosahedron", n_vertices=642)

@@ -304,16 +304,61 @@ def recovery_index(pattern, colour):
     nc = int(colour.max()) + 1
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr))
     cols = pattern.indices.astype(np.int64)
-    count = np.bincount(rows * nc + colour[cols], minlength=n * nc)
-    direct = count[rows * nc + colour[cols]] == 1
-    mirror = count[cols * nc + colour[rows]] == 1
-    if not np.all(direct | mirror):
-        bad = int(np.flatnonzero(~(direct | mirror))[0])
+    src_row, src_col, bad = _recovery_sources(pattern.indptr.astype(np.int64), cols, np.asarray(colour, np.int64), nc)
+    if bad >= 0:
         raise ValueError(f"the colouring is not a star colouring of the pattern: entry ({rows[bad]}, {cols[bad]}) "
                          "shares both its compressed columns")
-    src_row = np.where(direct, rows, cols)
-    src_col = np.where(direct, colour[cols], colour[rows])
     return rows, cols, src_row, src_col
+
+
+@njit(cache=True, nogil=True)
+def _recovery_sources(indptr, indices, colour, nc):
+    """:func:`recovery_index`'s sources ``(src_row, src_col, bad)``: ``count[i, c]`` is the number of
+    vertices of colour ``c`` in row ``i``; entry ``(i, j)`` is read from row ``i`` when ``j`` is alone of its
+    colour there, else from row ``j``; ``bad`` is the first entry alone in neither (-1: none)."""
+    n = len(indptr) - 1
+    count = np.zeros((n, nc), np.int32)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            count[i, colour[indices[k]]] += 1
+    src_row = np.empty(len(indices), np.int64)
+    src_col = np.empty(len(indices), np.int64)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if count[i, colour[j]] == 1:
+                src_row[k] = i
+                src_col[k] = colour[j]
+            elif count[j, colour[i]] == 1:
+                src_row[k] = j
+                src_col[k] = colour[i]
+            else:
+                return src_row, src_col, k
+    return src_row, src_col, -1
+
+
+@njit(cache=True, nogil=True)
+def _mirror_positions(indptr, indices):
+    """Each entry's mirror in a symmetric CSR pattern with sorted rows: ``t[k]`` is the place of ``(j, i)``
+    for the entry ``k = (i, j)``, or -1 everywhere when some mirror is missing (not symmetric).
+
+    Rows are visited in increasing ``i``, so the entries ``(j, i)`` of a row ``j`` are met in its own
+    (sorted) order: a cursor per row finds each in O(1), O(nnz) in all (a lexsort of the entries by
+    column, then row, gives the same permutation in 5-10 × the time at 40,962 vertices).
+    """
+    n = len(indptr) - 1
+    nxt = indptr[:-1].copy()
+    t = np.empty(len(indices), np.int64)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            m = nxt[j]
+            if m >= indptr[j + 1] or indices[m] != i:
+                t[:] = -1
+                return t
+            t[k] = m
+            nxt[j] = m + 1
+    return t
 
 
 def assembly_index(pattern, colour):
@@ -321,15 +366,14 @@ def assembly_index(pattern, colour):
 
     ``src``: each entry's place in the C-ordered compressed columns ``D`` (n, colours), i.e.
     ``src_row · colours + src_col`` of :func:`recovery_index`; ``transpose``: the place of the
-    entry ``(j, i)`` of each ``(i, j)`` in the pattern's CSR order (the pattern is symmetric).  It
-    depends on the mesh only: the relaxer computes it with the colouring, once per mesh.
+    entry ``(j, i)`` of each ``(i, j)`` in the pattern's CSR order (the pattern is symmetric, its rows
+    sorted; :func:`_mirror_positions`).  It depends on the mesh only: the relaxer computes it with the
+    colouring, once per mesh.
     """
-    n = pattern.shape[0]
     nc = int(colour.max()) + 1
-    rows, cols, src_row, src_col = recovery_index(pattern, colour)
-    # the pattern's CSR order is by (row, col); (col, row) sorted the same way gives the transpose
-    transpose = np.lexsort((rows, cols)).astype(np.int64)
-    if not (np.array_equal(rows[transpose], cols) and np.array_equal(cols[transpose], rows)):
+    _, _, src_row, src_col = recovery_index(pattern, colour)
+    transpose = _mirror_positions(pattern.indptr.astype(np.int64), pattern.indices.astype(np.int64))
+    if len(transpose) and transpose[0] < 0:
         raise ValueError("the pattern is not symmetric")
     return src_row * nc + src_col, transpose
 
