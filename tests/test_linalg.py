@@ -160,3 +160,67 @@ def test_pcg_with_a_nearby_factor_reaches_the_direct_solution():
     ref = spl.spsolve(Mp, B)
     assert ok and 2 <= napply <= 8 and 0 < rho < 0.02, (napply, rho)
     assert np.linalg.norm(X - ref) <= 1e-12 * np.linalg.norm(ref)
+
+
+def test_side_after_runs_once_the_first_is_done_and_carries_its_outcome():
+    """``side_after`` starts its work only when the first future is done (here: held until released),
+    whatever that future's outcome, and its own result or error is the returned future's."""
+    import threading
+    from concurrent.futures import Future
+
+    from relax.linalg.factor import side_after
+
+    first, gate, ran = Future(), threading.Event(), []
+
+    def work(x):
+        ran.append(x)
+        return 2 * x
+
+    out = side_after(first, work, 21)
+    assert not gate.wait(0.2) and ran == [] and not out.done()     # nothing before the first is done
+    first.set_exception(RuntimeError("the first failed"))            # its failure does not stop the second
+    assert out.result(timeout=10) == 42 and ran == [21]
+
+    def fails():
+        raise ValueError("the second failed")
+
+    with pytest.raises(ValueError, match="the second failed"):
+        side_after(None, fails).result(timeout=10)
+    done = Future()
+    done.set_result(None)
+    assert side_after(done, work, 1).result(timeout=10) == 2
+
+
+def test_metric_factorised_future_is_done_with_both_factors():
+    """A background metric's ``factorised`` is done once its order and both factors are made (two
+    distinct shifts: the second factor on the other side thread), and its solves are the in-place
+    metric's, digit for digit."""
+    import threading
+
+    from relax.energy.total import Parameters
+    from relax.mesh import geometry as geo
+    from relax.optimize.metric import BendingMetric
+    from shapes.templates import make_template
+
+    t = make_template("sphere", n_vertices=2562)
+    X, F = np.asarray(t.mesh.vertices), np.asarray(t.mesh.faces)
+    N = geo.vertex_normals(X, F)
+    p = Parameters(10.0, 1.0)                # tau > 2: two distinct alphas, two factors
+    done = []
+    box = {}
+
+    def build():
+        box["m"] = BendingMetric(X, F, N, p, background=True)
+
+    th = threading.main_thread()
+    assert threading.current_thread() is th
+    build()
+    m = box["m"]
+    assert m.alphas[0] != m.alphas[1] and m.factorised is not None
+    m.factorised.add_done_callback(lambda f: done.append(f.result()))
+    m.factorised.result(timeout=60)
+    assert done == [None] and m._pending.done()
+    ref = BendingMetric(X, F, N, p)
+    assert ref.factorised is None
+    g = np.random.default_rng(4).standard_normal(len(X))
+    assert np.array_equal(m.solve(g), ref.solve(g))

@@ -14,7 +14,7 @@ which the compiled sweep :func:`relax.linalg.sparse.ldl_solve` applies to blocks
 from __future__ import annotations
 
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -23,8 +23,8 @@ import scipy.sparse.linalg as spl
 
 from .sparse import ldl_solve, sorted_diagonal_first
 
-__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "side_threads_allowed", "side_by_side", "natural_superlu",
-           "ldl_arrays"]
+__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "side_threads_allowed", "side_by_side", "side_after",
+           "natural_superlu", "ldl_arrays"]
 
 _side = None
 _side_lock = threading.Lock()
@@ -56,6 +56,37 @@ def side_by_side(main, side):
     finally:
         b = fut.result()
     return a, b
+
+
+def side_after(first, fn, *args):
+    """A future of ``fn(*args)`` run on a side thread once the future ``first`` is done (whatever its
+    outcome; at once when ``first`` is None).
+
+    For work needed later that would otherwise share the cores with ``first`` while something waits for
+    ``first``: the Hessian colouring of a new mesh after its metric's factorisation, which the relaxer's
+    first iteration waits for (on 2 cores the colouring beside it stretched the factorisation from 0.25 s
+    to 0.4-0.5 s at 40,962 vertices).
+    """
+    if first is None:
+        return side_executor().submit(fn, *args)
+    out = Future()
+
+    def relay(inner):
+        if inner.cancelled():
+            out.cancel()
+        elif inner.exception() is not None:
+            out.set_exception(inner.exception())
+        else:
+            out.set_result(inner.result())
+
+    def start(_):
+        try:
+            side_executor().submit(fn, *args).add_done_callback(relay)
+        except BaseException as exc:      # the executor is shut down: report it where the result is taken
+            out.set_exception(exc)
+
+    first.add_done_callback(start)
+    return out
 
 
 def natural_superlu(A):

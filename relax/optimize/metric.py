@@ -38,6 +38,7 @@ rotation about z remain.
 from __future__ import annotations
 
 import threading
+from concurrent.futures import Future
 
 import numpy as np
 import scipy.sparse as sp
@@ -189,6 +190,8 @@ class BendingMetric:
                 # the elimination order too, then the factors (the second one beside the first)
                 self._order_made = threading.Event()
                 self._pending = side_executor().submit(self._order_and_factors, X, f, keep, order, A1, A2)
+                self.factorised = Future()
+                self._pending.add_done_callback(self._relay_factorised)
             else:
                 self._order = _graph_order(X, f, keep) if order is None else order
                 if same:
@@ -200,6 +203,19 @@ class BendingMetric:
         self._PC = self._CPC = None         # P⁻¹ M Y and Yᵀ M P⁻¹ M Y, on the first constrained solve
 
     _pending = None     # the future of the order and factors being made on the side threads (``background``)
+    #: a background factorisation's side work as one future: done once the order and both factors are made
+    #: (or failed: their error is raised by the first solve); None when factorised in place
+    factorised = None
+
+    def _relay_factorised(self, pending):
+        try:
+            f2 = pending.result()[1]
+        except BaseException:
+            f2 = None
+        if f2 is None:
+            self.factorised.set_result(None)
+        else:
+            f2.add_done_callback(lambda _: self.factorised.set_result(None))
 
     @property
     def order(self):

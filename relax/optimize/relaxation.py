@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..linalg.factor import side_executor, side_threads_allowed
+from ..linalg.factor import side_after, side_executor, side_threads_allowed
 from ..mesh import geometry as geo
 from ..mesh.descriptors import classify_shape, shape_descriptors
 from .hessian import HessianOperator, MidpointWarmStart, assemble_geometric_hessian, assembly_index, \
@@ -341,7 +341,6 @@ class Relaxation:
             self._order = None
             self._colouring = None
             self.eig_start = None
-            self._prefetch_colouring(len(base))
             if stress_state is None and uses_stress(self.params, self.defects):
                 from ..energy.stretching import LEAF as STRESS_LEAF   # (the stress code loads on use)
 
@@ -365,6 +364,8 @@ class Relaxation:
         self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
                                     reuse=reuse, background=True, **kw)
         self._factor_base = self.obj.base if factor_base is None else factor_base
+        if not same_mesh:     # once the metric's order and factors are made (the first iteration waits for them)
+            self._prefetch_colouring(len(base), after=self.metric.factorised)
         # its order once it is made: a background factorisation's, on first use (record_perm, a checkpoint)
         self._order_of = self.metric
         self._metric_free = None
@@ -1112,16 +1113,17 @@ class Relaxation:
         self._block_k, self._block_normals = len(rec["eigenvalues"]), self.obj.normals.copy()
         return self._judge_certificate(rec, vectors[:, 0].copy(), free)
 
-    def _prefetch_colouring(self, n):
+    def _prefetch_colouring(self, n, after=None):
         """Start the Hessian colouring of a new mesh on a side thread (certificates on, two threads
-        allowed): it runs outside the GIL while the metric is factorised and the shape relaxes (0.6 s at
-        163,842 vertices), and the first certificate on the mesh takes it (:meth:`hessian_operator`)."""
+        allowed), once the future ``after`` (the metric's background factorisation) is done: it runs
+        outside the GIL while the shape relaxes (0.6 s at 163,842 vertices), and the first certificate on
+        the mesh takes it (:meth:`hessian_operator`)."""
         self._colouring_pending = None
         if not self.opt.certify or not side_threads_allowed():
             return
 
         faces = self.faces.copy()
-        self._colouring_pending = (self._mesh_key, side_executor().submit(_colouring_and_index, faces, n))
+        self._colouring_pending = (self._mesh_key, side_after(after, _colouring_and_index, faces, n))
 
     def _prefetch_record_stress(self):
         """Start the final record's stress solve for the current shape on a side thread.
