@@ -163,3 +163,15 @@ def test_write_figures_draws_once_and_saves_every_path(tmp_path, monkeypatch):
     assert b"<svg" in (tmp_path / "a.svg").read_bytes()[:2000]
     write_figures([], "plot_phase_diagram", pd)
     assert len(calls) == 1
+
+
+def test_library_loaded_freezes_once_per_process():
+    """The first call moves every object made so far out of the collector's generations; a second call
+    (a caller running several commands in one interpreter) freezes nothing more."""
+    code = ("import gc\nfrom relax.cli import library_loaded\nassert gc.get_freeze_count() == 0\n"
+            "library_loaded()\na = gc.get_freeze_count()\nkeep = [[i] for i in range(1000)]\n"
+            "library_loaded()\nprint(a, gc.get_freeze_count())\n")
+    r = run("-c", code)
+    assert r.returncode == 0, r.stderr
+    a, b = map(int, r.stdout.split())
+    assert a > 1000 and b == a

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["COMMANDS", "main", "run", "finish"]
+__all__ = ["COMMANDS", "main", "run", "finish", "library_loaded"]
 
 #: command -> (module in relax.cli, script in scripts/, one line of help)
 COMMANDS = {
@@ -76,6 +76,19 @@ def main(argv=None) -> int:
         return 2
     module = importlib.import_module(f"relax.cli.{COMMANDS[name][0]}")
     return module.main(rest, prog=f"droplet-relax {name}")
+
+
+def library_loaded():
+    """Call once a command has imported the library, before its work: the objects made so far (modules,
+    numba's and scipy's registries: about 100,000) are moved out of the cyclic garbage collector's
+    generations (``gc.freeze``), so that its periodic full collections during the run no longer walk
+    them (0.10-0.13 s of full and middle collections in a 3 s coarse-to-fine run at 40,962 vertices,
+    0.08 s after).  Nothing is lost: these objects live as long as the process anyway.  Once per process:
+    a caller that runs commands in one interpreter (the tests) freezes only what it held at the first."""
+    import gc
+
+    if gc.get_freeze_count() == 0:
+        gc.freeze()
 
 
 def finish(code, main_file):

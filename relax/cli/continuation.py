@@ -103,6 +103,9 @@ def main(argv=None, prog=None):
     from relax.mesh import MeshError
     from relax.options import OptionError
     from relax.workflows.continuation import ContinuationError, run_continuation, write_branch_report
+    from relax.cli import library_loaded
+
+    library_loaded()
 
     try:
         run, opts, ro, start = _config(args)

@@ -48,6 +48,9 @@ def main(argv=None, prog=None):
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     from relax.options import OptionError
     from relax.workflows.cooling import cooling_diagram, faceting_sizes, write_cooling_report
+    from relax.cli import library_loaded
+
+    library_loaded()
 
     try:
         rs = _floats(args.r)

@@ -84,6 +84,9 @@ def main(argv=None, prog=None):
     from relax.mesh import MeshError
     from relax.mesh.defects import DefectError
     from relax.workflows.runner import ConfigError, RunConfig, load_config_file, run_relaxation
+    from relax.cli import library_loaded
+
+    library_loaded()
 
     run_given = {k: getattr(args, k) for k in RUN_KEYS if getattr(args, k, None) is not None}
     relax_given = {RELAX_FLAGS[k]: getattr(args, k) for k in RELAX_FLAGS if getattr(args, k, None) is not None}

@@ -38,6 +38,9 @@ def main(argv=None, prog=None):
 
     from relax.options import OptionError, read_config
     from relax.workflows.reproduce import job_settings, reproduce
+    from relax.cli import library_loaded
+
+    library_loaded()
 
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(message)s", datefmt="%H:%M:%S")

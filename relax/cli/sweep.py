@@ -106,6 +106,9 @@ def main(argv=None, prog=None):
     from relax.workflows.report import write_report
     from relax.workflows.runner import ConfigError, load_config_file
     from relax.workflows.sweep import SweepError, run_sweep
+    from relax.cli import library_loaded
+
+    library_loaded()
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
     try:
