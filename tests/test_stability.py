@@ -673,3 +673,21 @@ def test_certificate_tilt_default_agrees_with_a_tight_rebase():
     assert abs(loose.fun - tight.fun) <= 1e-8 * abs(tight.fun)
     a, b = np.array(loose.stability["eigenvalues"]), np.array(tight.stability["eigenvalues"])
     assert np.max(np.abs(a - b) / np.abs(b)) < 5e-3
+
+
+def test_harmonic_basis_ahead_gives_the_same_powers():
+    """The fit's basis made apart (as the certificate makes it on a side thread) gives the powers of the
+    one-call fit, digit for digit; a sphere's l = 2 harmonic has all its power in l = 2."""
+    from relax.optimize.stability import harmonic_basis, real_harmonics
+
+    t = make_template("sphere", n_vertices=2562)
+    X, F = np.asarray(t.mesh.vertices), np.asarray(t.mesh.faces)
+    M = geo.mixed_voronoi_areas(X, F)
+    rng = np.random.default_rng(11)
+    V = rng.standard_normal((len(X), 3))
+    Y, deg = real_harmonics(X / np.linalg.norm(X, axis=1)[:, None], 8)
+    V[:, 0] = Y[:, np.flatnonzero(deg == 2)[1]]
+    p1 = harmonic_degrees(X, V, M)
+    p2 = harmonic_degrees(X, V, M, basis=harmonic_basis(X, M, 8))
+    assert np.array_equal(p1, p2)
+    assert p1[0, 2] > 0.999 and p1.sum(axis=1).max() <= 1 + 1e-12    # white noise: most power above l = 8

@@ -32,10 +32,14 @@ Each eigenvector's dominant spherical-harmonic degree about the centroid
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["lowest_eigenpairs", "real_harmonics", "harmonic_degrees", "certificate"]
+from ..linalg.factor import side_executor, side_threads_allowed
+
+__all__ = ["lowest_eigenpairs", "real_harmonics", "harmonic_basis", "harmonic_degrees", "certificate"]
 
 
 def _gram(U, V):
@@ -299,7 +303,45 @@ def real_harmonics(directions, lmax):
     return np.stack(cols, axis=1), np.array(degree, dtype=np.int64)
 
 
-def harmonic_degrees(vertices, vectors, areas, lmax=8):
+def harmonic_basis(vertices, areas, lmax=8):
+    """The shape's part of :func:`harmonic_degrees`, which depends on no vector: the area-weighted real
+    harmonics about the centroid, their Gram matrix and its Cholesky factor.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64
+    areas : (N,) float64
+    lmax : int
+
+    Returns
+    -------
+    dict
+        ``degree ((lmax+1)²,) int64, w (N,) float64`` (√areas), ``wB (N, (lmax+1)²) float64``,
+        ``G`` (the Gram matrix ``wBᵀ wB``), ``L`` (its lower Cholesky factor, or None when the fit is
+        badly conditioned: then a least-squares solve).
+    """
+    X = np.asarray(vertices, dtype=np.float64)
+    c = X.mean(axis=0)
+    d = X - c
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    B, deg = real_harmonics(d, lmax)
+    w = np.sqrt(areas)
+    # least squares by the normal equations: the area-weighted harmonics are nearly orthonormal on
+    # any roughly round shape (Gram matrix close to I), so one Cholesky of the small Gram matrix is
+    # accurate and several times cheaper than a QR of the tall one; an SVD solve where the fit is
+    # badly conditioned (directions bunched on a strange shape)
+    wB = w[:, None] * B
+    G = wB.T @ wB
+    try:
+        Lc = np.linalg.cholesky(G)
+        dL = np.abs(np.diag(Lc))
+        ok = dL.min() > 1e-4 * dL.max()
+    except np.linalg.LinAlgError:
+        ok = False
+    return {"degree": deg, "w": w, "wB": wB, "G": G, "L": Lc if ok else None}
+
+
+def harmonic_degrees(vertices, vectors, areas, lmax=8, basis=None):
     """Power of each vector in each spherical-harmonic degree about the centroid.
 
     Parameters
@@ -310,6 +352,8 @@ def harmonic_degrees(vertices, vectors, areas, lmax=8):
     areas : (N,) float64
         Vertex areas (the fit's weights).
     lmax : int
+    basis : dict, optional
+        :func:`harmonic_basis` of ``vertices``, ``areas`` and ``lmax``, if already made.
 
     Returns
     -------
@@ -317,29 +361,14 @@ def harmonic_degrees(vertices, vectors, areas, lmax=8):
         Fraction of each vector's M-norm² carried by degree l (rows sum to at
         most 1; the rest is above lmax or not harmonic about the centroid).
     """
-    X = np.asarray(vertices, dtype=np.float64)
-    c = X.mean(axis=0)
-    d = X - c
-    d /= np.linalg.norm(d, axis=1)[:, None]
-    B, deg = real_harmonics(d, lmax)
-    w = np.sqrt(areas)
-    V = np.asarray(vectors, dtype=np.float64).reshape(len(X), -1)
-    # least squares by the normal equations: the area-weighted harmonics are nearly orthonormal on
-    # any roughly round shape (Gram matrix close to I), so one Cholesky of the small Gram matrix is
-    # accurate and several times cheaper than a QR of the tall one; an SVD solve where the fit is
-    # badly conditioned (directions bunched on a strange shape)
-    wB, wV = w[:, None] * B, w[:, None] * V
-    G = wB.T @ wB
-    try:
-        Lc = np.linalg.cholesky(G)
-        dL = np.abs(np.diag(Lc))
-        ok = dL.min() > 1e-4 * dL.max()
-    except np.linalg.LinAlgError:
-        ok = False
-    if ok:
-        coef = sla.cho_solve((Lc, True), wB.T @ wV)
+    hb = harmonic_basis(vertices, areas, lmax) if basis is None else basis
+    deg, G, Lc = hb["degree"], hb["G"], hb["L"]
+    V = np.asarray(vectors, dtype=np.float64).reshape(len(hb["w"]), -1)
+    wV = hb["w"][:, None] * V
+    if Lc is not None:
+        coef = sla.cho_solve((Lc, True), hb["wB"].T @ wV)
     else:
-        coef, *_ = np.linalg.lstsq(wB, wV, rcond=None)
+        coef, *_ = np.linalg.lstsq(hb["wB"], wV, rcond=None)
     out = np.zeros((V.shape[1], lmax + 1))
     tot = np.einsum("ij,ij->j", V, areas[:, None] * V)
     for l in range(lmax + 1):
@@ -382,10 +411,21 @@ def certificate(vertices, hessop, metric, k=8, margin=1e-6, tol=1e-4, maxiter=60
         The computed modes, lowest first (M-normalised; ``k' >= k``: the whole block, whose
         columns past ``k`` are the eigensolver's guard vectors, a next solve's start).
     """
-    lam, vec, res, its = lowest_eigenpairs(hessop, metric, k, tol=tol, maxiter=maxiter, seed=seed,
-                                           decide=margin if decide else None, start=start, block=True)
-    with one_blas_thread():   # its fit's sums too, so that the record does not depend on the thread count
-        power = harmonic_degrees(vertices, vec[:, :len(lam)], metric.M, lmax=lmax)
+    # BLAS on one thread throughout, the harmonic fit's sums too (on a side thread or here), so that the
+    # record does not depend on the thread count
+    with one_blas_thread():
+        ahead = None
+        if side_threads_allowed() and threading.current_thread() is threading.main_thread():
+            # the fit's basis (0.05-0.1 s at 40,962 vertices, mostly outside the GIL) beside the eigensolver,
+            # whose sweeps are one thread's
+            ahead = side_executor().submit(harmonic_basis, np.array(vertices, dtype=np.float64),
+                                           np.array(metric.M, dtype=np.float64), lmax)
+        try:
+            lam, vec, res, its = lowest_eigenpairs(hessop, metric, k, tol=tol, maxiter=maxiter, seed=seed,
+                                                   decide=margin if decide else None, start=start, block=True)
+        finally:
+            basis = None if ahead is None else ahead.result()
+        power = harmonic_degrees(vertices, vec[:, :len(lam)], metric.M, lmax=lmax, basis=basis)
     converged = bool(np.all(res / np.maximum(np.abs(lam), 1.0) < 1e3 * tol))
     lmin = float(lam[0])
     record = {
