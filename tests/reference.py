@@ -121,3 +121,34 @@ def volume_and_wall(v, f):
         z2 = np.mean([m[2] ** 2 for m in mids])
         mz += 0.5 * z2 * cr[2] / 2.0
     return vol, v[:, 2].max() * vol - mz
+
+
+def nested_dissection(vertices, edges, leaf):
+    """Geometric nested dissection with numpy steps, part by part (the relaxer's order until the compiled
+    kernel): split at the median of the projections on the principal axis, the lower side's vertices
+    with an edge to the upper side are the separator, numbered after both sides."""
+    v = np.asarray(vertices, dtype=np.float64)
+    label = np.zeros(len(v), np.int8)
+    out = []
+    stack = [(np.arange(len(v)), np.asarray(edges, dtype=np.int64), False)]
+    while stack:
+        idx, e, done = stack.pop()
+        if done or len(idx) <= leaf or len(e) == 0:
+            out.append(idx)
+            continue
+        c0 = v[idx] - v[idx].mean(axis=0)
+        proj = c0 @ np.linalg.eigh(c0.T @ c0)[1][:, -1]
+        low = proj < np.median(proj)
+        if not low.any() or low.all():
+            out.append(idx)
+            continue
+        A, B = idx[low], idx[~low]
+        label[A], label[B] = 1, 2
+        cross = e[label[e[:, 0]] != label[e[:, 1]]]
+        label[np.where(label[cross[:, 0]] == 1, cross[:, 0], cross[:, 1])] = 3
+        la, lb = label[e[:, 0]], label[e[:, 1]]
+        sep, A2 = A[label[A] == 3], A[label[A] == 1]
+        eA, eB = e[(la == 1) & (lb == 1)], e[(la == 2) & (lb == 2)]
+        label[idx] = 0
+        stack += [(sep, None, True), (B, eB, False), (A2, eA, False)]
+    return np.concatenate(out).astype(np.int64)

@@ -41,6 +41,28 @@ def test_nested_dissection_is_a_permutation_with_less_fill_than_rcm():
     assert _fill(A, p) < 0.5 * _fill(A, rcm)
 
 
+@pytest.mark.parametrize("frequency, leaf", [(8, 16), (32, 64), (32, 16)])
+def test_compiled_dissection_is_the_numpy_dissection(frequency, leaf):
+    """The compiled kernel takes the steps of the numpy reference part by part: on jittered spheres (where
+    no vertex lies within rounding of a median) the same order, hence the same fill; on a random graph
+    whose parts may have no edges, a permutation with the same fill to 5 %."""
+    from reference import nested_dissection
+
+    A, v, e = _screened_laplacian(frequency, seed=5)
+    p = nested_dissection_order(v, e, leaf=leaf)
+    ref = nested_dissection(v, e, leaf)
+    assert np.array_equal(p, ref)
+    rng = np.random.default_rng(6)
+    w = rng.standard_normal((3000, 3))
+    g = np.unique(np.sort(rng.integers(0, 3000, (4000, 2)), axis=1), axis=0)
+    g = g[g[:, 0] != g[:, 1]]
+    p, ref = nested_dissection_order(w, g, leaf=leaf), nested_dissection(w, g, leaf)
+    assert np.array_equal(np.sort(p), np.arange(3000))
+    G = sp.csr_matrix((np.ones(len(g)), (g[:, 0], g[:, 1])), shape=(3000, 3000))
+    G = (G + G.T + sp.diags(np.full(3000, 20.0))).tocsc()       # diagonally dominant: SPD
+    assert abs(_fill(G, p) - _fill(G, ref)) <= 0.05 * _fill(G, ref)
+
+
 @pytest.mark.parametrize("frequency, leaves", [(8, (16, 64)), (32, (16, 64)), (32, (8, 200)), (8, (64, 64))])
 def test_two_leaf_dissection_is_the_two_dissections(frequency, leaves):
     """nested_dissection_orders gives exactly the orders of two separate dissections (a jittered sphere, and a
