@@ -260,6 +260,7 @@ class Relaxation:
         self._assembly_index = None   # (colouring, assembly_index of it): what the assembly reads, per mesh
         self._resolution_kept = None  # (P, faces, (per-edge |H| x edge, edge lengths)) of the last resolution()
         self._resolved_at = -1
+        self._metric_ahead = None     # the start's BendingMetric made by the caller (start(metric=...)), until used
 
     # -- set-up --------------------------------------------------------------
     @property
@@ -281,9 +282,12 @@ class Relaxation:
             return None
         return self.block[:, :self._block_k], self._block_normals
 
-    def start(self, vertices, faces, defect_vertices, warm=None, modes=None):
+    def start(self, vertices, faces, defect_vertices, warm=None, modes=None, metric=None):
         """Begin at ``vertices`` (their volume is held); ``warm``: factorisations of the same mesh to reuse;
-        ``modes``: the eigensolver's start vectors on this mesh (when the start needs no refinement)."""
+        ``modes``: the eigensolver's start vectors on this mesh (when the start needs no refinement);
+        ``metric``: the start's BendingMetric made ahead (used when it :meth:`~BendingMetric.fits` the start's
+        base, mesh and parameters)."""
+        self._metric_ahead = metric
         f = np.array(faces, dtype=np.int64)   # own, writable copies (the kernels' one specialisation)
         X = np.array(vertices, dtype=np.float64)
         self.dv = None if defect_vertices is None else np.asarray(defect_vertices, np.int64).copy()
@@ -309,11 +313,12 @@ class Relaxation:
         self.work.nfev += 1
         # the start's record: its stress is the first evaluation's (no second solve)
         P0 = self.obj.physical(self.lstate.x)
-        perm = perm if perm is not None else self.record_perm()
         # at Υ 0 the start's E_S is no part of E: no stress solve for it (the final record has one)
-        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm,
-                              stress=self.obj.stress_at(P0), with_stress=self.params.upsilon != 0,
-                              descriptors=self.descriptors(P0))
+        stress, with_stress = self.obj.stress_at(P0), self.params.upsilon != 0
+        if perm is None and self.defects is not None and with_stress and stress is None:
+            perm = self.record_perm()       # only for a solve of the record's own (it waits for the metric's order)
+        self.initial = record(P0, f, self.defects, self.dv, self.params, self.z_wall, perm=perm, stress=stress,
+                              with_stress=with_stress, descriptors=self.descriptors(P0))
         self.family = self.initial["family"]
 
     def record_perm(self):
@@ -360,9 +365,15 @@ class Relaxation:
         elif (keep_factor and same_mesh and self._factor_base is not None and self._factor_base.shape == base.shape
               and float(np.max(np.abs(base - self._factor_base))) <= FACTOR_KEEP * self.edge0):
             reuse, factor_base = self.metric, self._factor_base
-        # factorised on the side threads while the caller evaluates the new base (the first solve waits)
-        self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
-                                    reuse=reuse, background=True, **kw)
+        # factorised on the side threads while the caller evaluates the new base (the first solve waits), or
+        # made ahead by the caller for exactly this base (start(metric=...))
+        ahead, self._metric_ahead = self._metric_ahead, None
+        if (ahead is not None and reuse is None and not same_mesh
+                and ahead.fits(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order, **kw)):
+            self.metric = ahead
+        else:
+            self.metric = BendingMetric(self.obj.base, self.faces, self.obj.normals, self.params, order=self._order,
+                                        reuse=reuse, background=True, **kw)
         self._factor_base = self.obj.base if factor_base is None else factor_base
         if not same_mesh:     # once the metric's order and factors are made (the first iteration waits for them)
             self._prefetch_colouring(len(base), after=self.metric.factorised)
@@ -593,10 +604,16 @@ class Relaxation:
         V, _, _ = restore_volume(V, rr.faces, self.V0, wall_z=wall)
         return replace(rr, vertices=V)
 
+    def resolves(self, X, f, dv):
+        """``(resolved, H_edge, cores)``: whether the mesh ``(X, f)`` with defects on ``dv`` resolves its shape
+        (H_edge <= target and the defect cores), as a start must (:meth:`start` refines it otherwise)."""
+        h, cores = self.resolution(X, f, dv)
+        return h <= self.opt.target and cores, h, cores
+
     def _resolve_start(self, X, f):
         """The start mesh refined until it resolves the start shape (H_edge <= target at iteration 0)."""
-        h, cores = self.resolution(X, f, self.dv)
-        if h <= self.opt.target and cores:
+        ok, h, cores = self.resolves(X, f, self.dv)
+        if ok:
             return X, f
         rr, dv = self._refined_mesh(X, f, self.dv)
         self.dv = dv
