@@ -348,3 +348,47 @@ def test_a_basin_rebase_keeps_the_factorisation_and_a_resumed_run_rebuilds_it_bi
     assert ref.status == "minimum"
     assert abs(ref.fun - res.fun) < 1e-12 * abs(res.fun)
     assert abs(ref.stability["lambda_min"] / res.stability["lambda_min"] - 1) < 1e-6
+
+
+@pytest.mark.parametrize("upsilon", [0.0, 4.0])
+def test_coarse_to_fine_makes_the_fine_metric_ahead_and_the_fine_run_is_the_same(upsilon):
+    """coarse_to_fine makes the fine start's metric as soon as it subdivides (its factorisation on the side
+    threads); the fine level takes it (it fits the start's base, mesh and parameters) and ends bit for bit
+    where a run that makes its own does; a metric of other parameters does not fit and is not used."""
+    from relax.optimize import coarse_to_fine
+    from relax.optimize.metric import BendingMetric
+
+    p = Parameters(0.5, 3.0, upsilon, 0.0)
+    v, f, d, dv = make_template("icosahedron", n_vertices=642).arrays()
+    cs = coarse_to_fine(v, f, d, dv, p, levels=1)
+    m = cs.metric
+    if upsilon > 0:       # the start's defect cores are not resolved: it is refined first, no metric ahead
+        assert m is None
+        m = BendingMetric(cs.vertices, cs.faces, geo.vertex_normals(cs.vertices, cs.faces), p, stretching=True,
+                          background=True)
+    assert m is not None and m.factorised is not None
+    N = geo.vertex_normals(cs.vertices, cs.faces)
+    assert m.fits(cs.vertices, cs.faces, N, p, stretching=upsilon > 0)
+    assert not m.fits(cs.vertices, cs.faces, N, Parameters(0.6, 3.0, upsilon, 0.0), stretching=upsilon > 0)
+    assert not m.fits(cs.vertices * 1.0000001, cs.faces, N, p, stretching=upsilon > 0)
+    used = []
+    real = BendingMetric.__init__
+
+    def made(self, *a, **k):
+        used.append(len(a[0]))
+        return real(self, *a, **k)
+
+    BendingMetric.__init__ = made
+    try:
+        ahead = relax_droplet(cs.vertices, cs.faces, d, cs.defect_vertices, p, metric=m)
+        n_ahead = len(used)
+        used.clear()
+        own = relax_droplet(cs.vertices, cs.faces, d, cs.defect_vertices, p)
+        n_own = len(used)
+    finally:
+        BendingMetric.__init__ = real
+    refined = any(r["iteration"] == 0 for r in own.refinements)      # then the start mesh is another one
+    assert n_own == n_ahead + (0 if refined else 1)      # the start's metric was the one made ahead
+    assert ahead.status == own.status == "minimum"
+    assert np.array_equal(ahead.x, own.x) and ahead.nit == own.nit
+    assert ahead.stability["lambda_min"] == own.stability["lambda_min"]

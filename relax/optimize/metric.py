@@ -163,6 +163,9 @@ class BendingMetric:
         f = np.ascontiguousarray(faces, dtype=np.int64)
         n = len(X)
         self.n = n
+        # what it was made of, for fits(): own copies of the arrays (the caller may change its own)
+        self._made_of = (np.array(X), np.array(f), np.array(normals, dtype=np.float64), params, bool(wall),
+                         bool(volume), bool(stretching), None if order is None else np.array(order), reuse is None)
         self.free = np.ones(n, bool) if free is None else np.asarray(free, bool).copy()
         self.M = geo.mixed_voronoi_areas(X, f)
         r, gamma = params.r, params.gamma
@@ -201,6 +204,19 @@ class BendingMetric:
         self.Y, self.dropped = constraint_basis(X, f, normals, self.M, fr, wall, volume=volume)
         self.MY = self.M[:, None] * self.Y
         self._PC = self._CPC = None         # P⁻¹ M Y and Yᵀ M P⁻¹ M Y, on the first constrained solve
+
+    def fits(self, vertices, faces, normals, params, free=None, wall=False, volume=True, order=None, stretching=False):
+        """Whether this metric is the one ``BendingMetric(vertices, faces, normals, params, free, wall, volume,
+        order, stretching)`` would make (equal arrays and parameters, its own factorisation): a metric made
+        ahead (a coarse-to-fine run's fine start, factorised while the caller writes its outputs) stands for it,
+        digit for digit."""
+        X, f, N, p, w, vol, st, o, own = self._made_of
+        fr = np.ones(self.n, bool) if free is None else np.asarray(free, bool)
+        return (own and p == params and w == bool(wall) and vol == bool(volume) and st == bool(stretching)
+                and np.array_equal(self.free, fr) and np.array_equal(X, vertices) and np.array_equal(f, faces)
+                and np.array_equal(N, normals)
+                and ((order is None and o is None)      # a given order: the one it was made with or made
+                     or (order is not None and np.array_equal(self.order if o is None else o, order))))
 
     _pending = None     # the future of the order and factors being made on the side threads (``background``)
     #: a background factorisation's side work as one future: done once the order and both factors are made

@@ -230,7 +230,7 @@ class RelaxResult:
 
 
 def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters, options=None,
-                  *, state=None, callback=None, phi=None, warm=None, modes=None):
+                  *, state=None, callback=None, phi=None, warm=None, modes=None, metric=None):
     """Relax a droplet to a certified local minimum (or a named status); see the module docstring.
 
     Parameters
@@ -260,6 +260,10 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
         start mesh, e.g. a coarse level's block carried onto its subdivision
         (:func:`subdivided_modes`); ignored once the mesh changes, and by a ``warm`` start with
         modes of its own.
+    metric : BendingMetric, optional
+        The start's metric made ahead, its factorisation under way on the side threads
+        (:attr:`CoarseStart.metric`); used when it is the one the start would make (its base, mesh, normals
+        and parameters: :meth:`~relax.optimize.metric.BendingMetric.fits`), else ignored.
 
     Returns
     -------
@@ -291,16 +295,17 @@ def relax_droplet(vertices, faces, defects, defect_vertices, params: Parameters,
     """
     with one_blas_thread():
         return _relax_droplet(vertices, faces, defects, defect_vertices, params, options, state, callback, phi, warm,
-                              modes)
+                              modes, metric)
 
 
-def _relax_droplet(vertices, faces, defects, defect_vertices, params, options, state, callback, phi, warm, modes):
+def _relax_droplet(vertices, faces, defects, defect_vertices, params, options, state, callback, phi, warm, modes,
+                   metric=None):
     """The body of :func:`relax_droplet` (same arguments), inside its one-BLAS-thread context."""
     options = RelaxOptions() if options is None else options
     t0 = time.perf_counter()
     run = Relaxation(defects, params, options, phi=phi)
     if state is None:
-        run.start(vertices, faces, defect_vertices, warm=warm, modes=modes)
+        run.start(vertices, faces, defect_vertices, warm=warm, modes=modes, metric=metric)
     else:
         run.restore(state)
 
@@ -438,6 +443,11 @@ class CoarseStart:
         The first level's certificate block carried onto the fine start mesh (linear interpolation
         at each subdivision): the start of the fine level's eigensolver (``relax_droplet(...,
         modes=...)``); None without a certificate, or when a level's upkeep changed its mesh.
+    metric : BendingMetric or None
+        The fine start's metric, made as soon as the last level is subdivided so that its elimination order
+        and factorisation run on the side threads while the caller records the coarse levels and writes its
+        first frame (``relax_droplet(..., metric=...)``: 0.1-0.2 s of the fine level's wait at 40,962
+        vertices); None when the process may not use side threads.
     """
 
     vertices: np.ndarray
@@ -447,6 +457,7 @@ class CoarseStart:
     result: RelaxResult
     stopped: bool = False
     modes: np.ndarray | None = None
+    metric: object = None
 
 
 def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters, options=None, *, levels):
@@ -514,4 +525,29 @@ def coarse_to_fine(vertices, faces, defects, defect_vertices, params: Parameters
             modes = prolong_uniform(modes, res.faces) if np.array_equal(on, res.faces) else None
         V, F, dv = subdivide_result(res, defects, o, wall=params.pi > 0)
         on = F
-    return CoarseStart(V, F, dv, recs, res, modes=modes)
+    return CoarseStart(V, F, dv, recs, res, modes=modes, metric=_metric_ahead(V, F, dv, defects, params, o))
+
+
+def _metric_ahead(vertices, faces, defect_vertices, defects, params, options):
+    """The BendingMetric a relaxation started at ``vertices`` makes first (the relaxer's: the base's unit
+    normals, the wall and the stretching of ``params``), its order and factorisation started on the side
+    threads; None where the process may not use them (a sweep worker), off the main thread, or when the
+    start will be refined first (its mesh is then another: :meth:`Relaxation.resolves`)."""
+    import threading
+
+    from ..linalg.factor import side_threads_allowed
+    from ..mesh import geometry as geo
+    from .metric import BendingMetric
+    from .objective import uses_stress
+
+    if not (side_threads_allowed() and threading.current_thread() is threading.main_thread()):
+        return None
+    if options.refine:
+        probe = Relaxation(defects, params, options)
+        probe.dv = None if defect_vertices is None else np.asarray(defect_vertices, np.int64)
+        if not probe.resolves(vertices, faces, probe.dv)[0]:
+            return None
+    X = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    return BendingMetric(X, f, geo.vertex_normals(X, f), params, wall=params.pi > 0,
+                         stretching=uses_stress(params, defects), background=True)

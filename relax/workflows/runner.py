@@ -463,7 +463,8 @@ def run_relaxation(config: RunConfig, resume=False, stop_after=None, handle_sign
         else:
             res = relax_droplet(prep.vertices, prep.faces, prep.defects, prep.defect_vertices, config.params,
                                 config.options(), state=state, callback=callback,
-                                modes=None if prep.coarse is None else prep.coarse.modes)
+                                modes=None if prep.coarse is None else prep.coarse.modes,
+                                metric=None if prep.coarse is None or state is not None else prep.coarse.metric)
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
