@@ -67,3 +67,19 @@ def test_uncompressed_snapshot_files_and_collections(tmp_path):
         assert fdata == {}
     write_pvd(tmp_path / "s.pvd", [(0, "a.vtu"), (12, "b.vtu")])
     assert read_pvd(tmp_path / "s.pvd") == [(0.0, tmp_path / "a.vtu"), (12.0, tmp_path / "b.vtu")]
+
+
+def test_connectivity_is_written_as_int32_and_read_back_as_int64(tmp_path):
+    """The frames' triangles are Int32 in the file (a third smaller than Int64 at 2,562 vertices) and come back
+    as the same int64 faces."""
+    from relax.io import read_vtu, write_vtu
+
+    v, f = _mesh()
+    p = write_vtu(tmp_path / "a.vtu", v, f, {"H": np.zeros(len(v))}, compress=False)
+    import re
+
+    tags = re.findall(r"<DataArray[^>]*>", p.read_bytes().decode("latin-1"))
+    conn = [t for t in tags if 'Name="connectivity"' in t]
+    assert len(conn) == 1 and 'type="Int32"' in conn[0], tags
+    v2, f2, _, _ = read_vtu(p)
+    assert f2.dtype == np.int64 and np.array_equal(f2, f) and np.array_equal(v2, v)
