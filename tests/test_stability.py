@@ -294,7 +294,7 @@ def test_star_colouring_is_a_star_colouring_and_recovers_every_entry(name):
     from relax.optimize.hessian import assembly_index
 
     src, transpose = assembly_index(pattern, colour)
-    np.testing.assert_array_equal(D.ravel()[src], np.asarray(H[rows, cols]).ravel())
+    np.testing.assert_array_equal(D.T.ravel()[src], np.asarray(H[rows, cols]).ravel())   # one colour per row
     b = np.asarray(B[rows, cols]).ravel()             # not symmetric: its symmetric part, entry by entry
     np.testing.assert_array_equal(0.5 * (b + b[transpose]), np.asarray((0.5 * (B + B.T))[rows, cols]).ravel())
     # a distance-4 colouring reads every entry from its own row; a bad colouring is refused
@@ -345,7 +345,7 @@ def test_recovery_and_transpose_index_match_slow_references(name):
         src, transpose = assembly_index(pattern, colour)
         rows, cols = ref[0], ref[1]
         np.testing.assert_array_equal(transpose, np.lexsort((rows, cols)))
-        np.testing.assert_array_equal(src, ref[2] * (colour.max() + 1) + ref[3])
+        np.testing.assert_array_equal(src, ref[3] * n + ref[2])
     lower = sp.tril(pattern, format="csr")
     lower.sort_indices()
     with pytest.raises(ValueError, match="not symmetric"):

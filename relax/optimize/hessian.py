@@ -364,18 +364,17 @@ def _mirror_positions(indptr, indices):
 def assembly_index(pattern, colour):
     """What an assembly on ``pattern`` and ``colour`` reads: ``(src, transpose)``, (nnz,) int64 each.
 
-    ``src``: each entry's place in the C-ordered compressed columns ``D`` (n, colours), i.e.
-    ``src_row · colours + src_col`` of :func:`recovery_index`; ``transpose``: the place of the
+    ``src``: each entry's place in the compressed columns stored one colour per row, ``D`` (colours,
+    n) in C order, i.e. ``src_col · n + src_row`` of :func:`recovery_index`; ``transpose``: the place of the
     entry ``(j, i)`` of each ``(i, j)`` in the pattern's CSR order (the pattern is symmetric, its rows
     sorted; :func:`_mirror_positions`).  It depends on the mesh only: the relaxer computes it with the
     colouring, once per mesh.
     """
-    nc = int(colour.max()) + 1
     _, _, src_row, src_col = recovery_index(pattern, colour)
     transpose = _mirror_positions(pattern.indptr.astype(np.int64), pattern.indices.astype(np.int64))
     if len(transpose) and transpose[0] < 0:
         raise ValueError("the pattern is not symmetric")
-    return src_row * nc + src_col, transpose
+    return src_col * pattern.shape[0] + src_row, transpose
 
 
 def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, colour, z_wall=None, edge=None,
@@ -426,25 +425,35 @@ def assemble_geometric_hessian(X, faces, normals, weights, pressure, pattern, co
     central = scheme == "central"
     eps = (FD_STEP if central else ASSEMBLY_STEP) * edge
     nc = int(colour.max()) + 1
-    D = np.empty((n, nc))
+    D = np.empty((nc, n))                   # the compressed columns, one row per colour
     w = [float(x) for x in weights]
-    dX = np.empty((n, 3))
+    N = np.ascontiguousarray(normals, dtype=np.float64)
+    # the vertices of each colour, and the one position array they are moved in (and put back)
+    by_colour = np.argsort(colour, kind="stable")
+    starts = np.searchsorted(colour[by_colour], np.arange(nc + 1))
+    P = X.copy()
+    tmp = np.empty((n, 3))
 
     ws = FusedWorkspace(n, len(f))          # one set of buffers for the 1 + colours (x 2) calls
 
     def normal_force(P):
         _, g, gv = geometric_energies_and_gradients(P, f, *w, z_wall=z_wall, workspace=ws)
-        return np.einsum("ij,ij->i", g - pressure * gv, normals)
+        np.multiply(pressure, gv, out=tmp)
+        np.subtract(g, tmp, out=tmp)
+        return np.einsum("ij,ij->i", tmp, N)
 
     l0 = None if central else normal_force(X)
     for c in range(nc):
-        sel = (colour == c)[:, None]
-        np.multiply(normals, np.where(sel, eps, 0.0), out=dX)
-        lp = normal_force(X + dX)
+        sel = by_colour[starts[c]:starts[c + 1]]
+        dX = N[sel] * eps                   # the other vertices stay where they are
+        P[sel] = X[sel] + dX
+        lp = normal_force(P)
         if central:
-            D[:, c] = (lp - normal_force(X - dX)) / (2.0 * eps)
+            P[sel] = X[sel] - dX
+            np.divide(lp - normal_force(P), 2.0 * eps, out=D[c])
         else:
-            D[:, c] = (lp - l0) / eps
+            np.divide(lp - l0, eps, out=D[c])
+        P[sel] = X[sel]
     src, transpose = assembly_index(pattern, colour) if index is None else index
     h = D.ravel()[src]
     # (H + Hᵀ) / 2 on the pattern itself (symmetric): the same sums, in CSR order
