@@ -505,3 +505,29 @@ def test_fused_threads_weights_and_errors_as_one_thread():
     for nt in (1, THREADS[-1]):
         with pytest.raises(ZeroDivisionError):
             _with_threads(nt, geometric_energies_and_gradients, v_extra, f)
+
+
+def test_kernel_face_order_changes_only_rounding():
+    """The fused kernel visits the faces by their lowest vertex (kernel_faces): the rows and their orientation
+    are the given ones, and the values and gradients equal those computed in the given order (a kernel call on
+    faces already sorted) to rounding, with or without a workspace, bit for bit between the two."""
+    from relax.energy.fused import FusedWorkspace, geometric_energies_and_gradients, kernel_faces
+    from shapes.templates import make_template
+
+    t = make_template("icosahedron", n_vertices=2562)
+    X, F = np.asarray(t.mesh.vertices), np.asarray(t.mesh.faces, np.int64)
+    fs = kernel_faces(F)
+    assert sorted(map(tuple, fs)) == sorted(map(tuple, F))                 # the same oriented rows
+    assert np.all(np.diff(fs.min(axis=1)) >= 0)
+    rng = np.random.default_rng(2)
+    P = X + 0.01 * rng.standard_normal(X.shape)
+    a = geometric_energies_and_gradients(P, F, 1.0, -2.0, 3.0, 0.5)
+    ws = FusedWorkspace(len(P), len(F))
+    b = geometric_energies_and_gradients(P, F, 1.0, -2.0, 3.0, 0.5, workspace=ws)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    # the faces given in a random order: faces with the same lowest vertex meet in another order, so the
+    # per-vertex sums are the same to rounding
+    perm = rng.permutation(len(F))
+    c = geometric_energies_and_gradients(P, kernel_faces(F[perm]), 1.0, -2.0, 3.0, 0.5)
+    np.testing.assert_allclose(c[0], a[0], rtol=1e-13)
+    np.testing.assert_allclose(c[1], a[1], rtol=1e-11, atol=1e-12 * np.abs(a[1]).max())

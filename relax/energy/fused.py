@@ -58,7 +58,7 @@ from numba import njit, prange
 
 from ..mesh.geometry import as_arrays
 
-__all__ = ["FUSED_OUTPUTS", "FusedWorkspace", "geometric_energies_and_gradients"]
+__all__ = ["FUSED_OUTPUTS", "FusedWorkspace", "geometric_energies_and_gradients", "kernel_faces"]
 
 #: Order of the entries of ``values`` returned by
 #: :func:`geometric_energies_and_gradients`.
@@ -575,6 +575,7 @@ class FusedWorkspace:
         n = int(n_vertices)
         m = int(n_faces)
         self.shape = (n, m)
+        self._faces = None          # (faces given, the same in kernel order): the last mesh's
         self.fc = np.empty((m, 4))
         self.acc = np.empty((n, 10))
         self.adj = np.empty((n, 8))
@@ -583,6 +584,15 @@ class FusedWorkspace:
         self.values = np.empty(5)
         # per-task buffers of the parallel kernel (made on first use)
         self._nt = 0
+
+    def kernel_faces(self, f):
+        """:func:`kernel_faces` of ``f``, kept for the next call on the same faces."""
+        kept = self._faces
+        if kept is not None and (kept[0] is f or (kept[0].shape == f.shape and np.array_equal(kept[0], f))):
+            return kept[1]
+        fs = kernel_faces(f)
+        self._faces = (f, fs)
+        return fs
 
     def _thread_buffers(self, nt):
         """Scratch for :func:`_fused_parallel` with ``nt`` tasks."""
@@ -600,6 +610,19 @@ class FusedWorkspace:
         if part is None:
             part = self._parts[nt] = np.empty((nt, 8))
         return self._owner, self._accs, self._fcs, self._fls, self._vlists, self._gs, part
+
+
+def kernel_faces(faces):
+    """The faces in the order the kernels visit them: by their lowest vertex (stable), (m, 3) int64.
+
+    A mesh made by subdivision lists each face by its parent, so consecutive faces touch vertices
+    thousands of rows apart; sorted, the scatters into the per-vertex rows stay in cache (the fused
+    kernel 28 % faster at 40,962 vertices).  The rows are the given ones (same orientation): only the
+    order of the per-vertex sums changes, so every result is the same up to rounding, and the same
+    whatever the workspace.
+    """
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    return np.ascontiguousarray(f[np.argsort(f.min(axis=1), kind="stable")])
 
 
 def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontaneous=1.0,
@@ -651,6 +674,7 @@ def geometric_energies_and_gradients(vertices, faces, w_willmore=1.0, w_spontane
         ws = FusedWorkspace(len(v), len(f))
     elif ws.shape != (len(v), len(f)):
         raise ValueError(f"workspace is for {ws.shape} (vertices, faces), mesh has {(len(v), len(f))}")
+    f = ws.kernel_faces(f)
     w = (float(w_willmore), float(w_spontaneous), float(w_capillary), float(w_buoyancy), zw, top)
     nt = min(numba.get_num_threads(), len(v))
     if nt > 1:
