@@ -76,3 +76,65 @@ def test_the_relaxer_check_skips_the_analysis():
     d = shape_descriptors(v, f, analysis=False)
     assert not set(ANALYSIS_KEYS) & set(d)
     assert {k: d[k] for k in d} == {k: shape_descriptors(v, f)[k] for k in d}
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+@pytest.mark.parametrize("dent", [0.0, 0.05])
+def test_compiled_analysis_matches_the_numpy_definitions(name, dent):
+    """The compiled face and edge pass of the shape analysis gives the facets of facet_groups, the moments of
+    principal_inertia and the hull deficit of hull_deficit (numpy, qhull), on the templates and on the
+    templates with a dent pushed in (not convex: the hull is taken)."""
+    from relax.mesh.descriptors import _analysis
+    from shapes.templates import make_template
+
+    t = make_template(name, n_vertices=2562)
+    X, F = np.array(t.mesh.vertices), np.asarray(t.mesh.faces, np.int64)
+    if dent:
+        d = np.linalg.norm(X - X[0], axis=1)
+        X = X - dent * np.exp(-(d / 0.3) ** 2)[:, None] * X / np.linalg.norm(X, axis=1)[:, None]
+    V = geo.enclosed_volume(X, F)
+    R = geo.equivalent_radius(V)
+    got = _analysis(X, F, V, R)
+    groups, frac = facet_groups(X, F)
+    assert got["facet_count"] == len(groups)
+    assert got["facet_fraction"] == pytest.approx(float(frac.sum()), rel=1e-12, abs=1e-15)
+    ref = principal_inertia(X, F) / (V * R ** 2)
+    np.testing.assert_allclose([got["inertia_1"], got["inertia_2"], got["inertia_3"]], ref, rtol=1e-10)
+    assert got["hull_deficit"] == pytest.approx(hull_deficit(X, F), rel=1e-12, abs=1e-15)
+    if dent:
+        assert got["hull_deficit"] > 0.0           # the dent folds inward: the hull was taken
+
+
+def _spread_reference(v, f, areas, H, R):
+    """The vertex descriptors the numpy way (the definitions of the module docstring)."""
+    A = areas.sum()
+    c = (areas[:, None] * v).sum(0) / A
+    d = v - c
+    G = (areas[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / A
+    lam = np.linalg.eigvalsh(G)
+    asph = 1 - 3 * (lam[0] * lam[1] + lam[1] * lam[2] + lam[2] * lam[0]) / lam.sum() ** 2
+    xy = v[:, :2] - v[:, :2].mean(0)
+    ang = np.linspace(0, np.pi, 36, endpoint=False)
+    proj = xy @ np.stack([np.cos(ang), np.sin(ang)])
+    width = (proj.max(0) - proj.min(0)).max()
+    edge = np.mean(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1))
+    return {"area": A, "asphericity": max(asph, 0.0), "height_width": np.ptp(v[:, 2]) / width,
+            "max_abs_H": np.abs(H).max() * R, "flat_fraction": areas[np.abs(H) * R < 0.25].sum() / A,
+            "H_edge": np.abs(H).max() * edge}
+
+
+@pytest.mark.parametrize("name", ["sphere", "icosahedron", "platelet"])
+def test_compiled_vertex_descriptors_match_numpy(name):
+    """shape_descriptors' compiled vertex pass gives the numpy definitions' values (to rounding), on the
+    templates and on a randomly jittered copy."""
+    from relax.mesh.descriptors import shape_descriptors
+    from shapes.templates import make_template
+
+    t = make_template(name, n_vertices=2562)
+    X, F = np.array(t.mesh.vertices), np.asarray(t.mesh.faces, np.int64)
+    for P in (X, X + 0.003 * np.random.default_rng(8).standard_normal(X.shape)):
+        d = shape_descriptors(P, F, analysis=False)
+        areas = geo.mixed_voronoi_areas(P, F)
+        ref = _spread_reference(P, F, areas, geo.mean_curvature(P, F, areas=areas), d["R"])
+        for k, x in ref.items():
+            assert d[k] == pytest.approx(float(x), rel=1e-12, abs=1e-14), k

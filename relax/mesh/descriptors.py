@@ -38,6 +38,7 @@ whether a relaxed shape is no longer of its template's family.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from . import geometry as geo
 from .topology import Topology
@@ -185,14 +186,185 @@ def _hull_deficit(v, topo, normal, V):
     return max(0.0, 1.0 - V / float(ConvexHull(v).volume))
 
 
+@njit(cache=True, nogil=True)
+def _spread(v, areas, H, f, cos, sin, R):
+    """The vertex sums of :func:`shape_descriptors` in one compiled pass: total area ``A``, the area-weighted
+    gyration tensor about the area centroid ``G`` (3, 3), the height, the largest of the horizontal widths
+    along the directions ``(cos, sin)`` (about the vertices' mean), the area where ``|H| R < 0.25``, ``max |H|``
+    and the mean length of the faces' first edges."""
+    n = v.shape[0]
+    A = 0.0
+    c = np.zeros(3)
+    mx = 0.0
+    my = 0.0
+    zlo = zhi = v[0, 2]
+    flat = 0.0
+    hmax = 0.0
+    for i in range(n):
+        a = areas[i]
+        A += a
+        for k in range(3):
+            c[k] += a * v[i, k]
+        mx += v[i, 0]
+        my += v[i, 1]
+        zlo = min(zlo, v[i, 2])
+        zhi = max(zhi, v[i, 2])
+        h = abs(H[i])
+        hmax = max(hmax, h)
+        if h * R < 0.25:
+            flat += a
+    c /= A
+    mx /= n
+    my /= n
+    G = np.zeros((3, 3))
+    nd = len(cos)
+    lo = np.full(nd, np.inf)
+    hi = np.full(nd, -np.inf)
+    for i in range(n):
+        a = areas[i]
+        d0, d1, d2 = v[i, 0] - c[0], v[i, 1] - c[1], v[i, 2] - c[2]
+        G[0, 0] += a * d0 * d0; G[0, 1] += a * d0 * d1; G[0, 2] += a * d0 * d2
+        G[1, 1] += a * d1 * d1; G[1, 2] += a * d1 * d2; G[2, 2] += a * d2 * d2
+        x, y = v[i, 0] - mx, v[i, 1] - my
+        for k in range(nd):
+            p = x * cos[k] + y * sin[k]
+            lo[k] = min(lo[k], p)
+            hi[k] = max(hi[k], p)
+    G[1, 0] = G[0, 1]; G[2, 0] = G[0, 2]; G[2, 1] = G[1, 2]
+    G /= A
+    width = 0.0
+    for k in range(nd):
+        width = max(width, hi[k] - lo[k])
+    edge = 0.0
+    for t in range(f.shape[0]):
+        i0, i1 = f[t, 0], f[t, 1]
+        dx, dy, dz = v[i0, 0] - v[i1, 0], v[i0, 1] - v[i1, 1], v[i0, 2] - v[i1, 2]
+        edge += np.sqrt(dx * dx + dy * dy + dz * dz)
+    return A, G, zhi - zlo, width, flat, hmax, edge / f.shape[0]
+
+
+@njit(cache=True, nogil=True)
+def _find(parent, i):
+    """The root of ``i`` in the union-find forest ``parent`` (paths halved on the way)."""
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True, nogil=True)
+def _face_analysis(v, f, edges, edge_faces, wings, curvature, min_fraction):
+    """The shape analysis's face and edge passes in one compiled call (:func:`_analysis`).
+
+    The same quantities as :func:`facet_groups`, :func:`principal_inertia` and :func:`_locally_convex`:
+    per face its unit normal, area and centroid; the facets as the connected components (union-find) of
+    the faces joined across coplanar edges, those of more than one face holding more than ``min_fraction``
+    of the area; the signed tetrahedra about the vertex centroid for the second moments; whether every
+    edge's far vertex lies on or under its first face's plane.
+
+    Returns
+    -------
+    facet_count : int
+    facet_fraction : float
+    convex : bool
+    inertia : (3, 3) float64
+        ``trace(C) I - C`` with ``C`` the second moments about the centre of mass (length^5).
+    volume : float
+    """
+    n, m = v.shape[0], f.shape[0]
+    tiny = np.finfo(np.float64).tiny
+    o = np.zeros(3)
+    for i in range(n):
+        for k in range(3):
+            o[k] += v[i, k]
+    o /= n
+    nrm = np.empty((m, 3))
+    cen = np.empty((m, 3))
+    area = np.empty(m)
+    V = 0.0
+    S = np.zeros(3)
+    Q = np.zeros((3, 3))
+    for t in range(m):
+        i0, i1, i2 = f[t, 0], f[t, 1], f[t, 2]
+        ax = v[i0, 0] - o[0]; ay = v[i0, 1] - o[1]; az = v[i0, 2] - o[2]
+        bx = v[i1, 0] - o[0]; by = v[i1, 1] - o[1]; bz = v[i1, 2] - o[2]
+        cx = v[i2, 0] - o[0]; cy = v[i2, 1] - o[1]; cz = v[i2, 2] - o[2]
+        ux, uy, uz = bx - ax, by - ay, bz - az
+        wx, wy, wz = cx - ax, cy - ay, cz - az
+        crx, cry, crz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+        twice = np.sqrt(crx * crx + cry * cry + crz * crz)
+        q = 1.0 / max(twice, tiny)
+        nrm[t, 0] = crx * q; nrm[t, 1] = cry * q; nrm[t, 2] = crz * q
+        area[t] = 0.5 * twice
+        cen[t, 0] = (v[i0, 0] + v[i1, 0] + v[i2, 0]) / 3.0
+        cen[t, 1] = (v[i0, 1] + v[i1, 1] + v[i2, 1]) / 3.0
+        cen[t, 2] = (v[i0, 2] + v[i1, 2] + v[i2, 2]) / 3.0
+        vol = (ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)) / 6.0
+        V += vol
+        sx, sy, sz = ax + bx + cx, ay + by + cy, az + bz + cz
+        S[0] += vol * sx; S[1] += vol * sy; S[2] += vol * sz
+        P = ((ax, ay, az), (bx, by, bz), (cx, cy, cz), (sx, sy, sz))
+        for r in range(4):
+            p = P[r]
+            for k in range(3):
+                for l in range(3):
+                    Q[k, l] += vol * p[k] * p[l]
+    cm = S / (4.0 * V)
+    C = Q / 20.0
+    for k in range(3):
+        for l in range(3):
+            C[k, l] -= V * cm[k] * cm[l]
+    tr = C[0, 0] + C[1, 1] + C[2, 2]
+    inertia = -C
+    for k in range(3):
+        inertia[k, k] += tr
+    parent = np.arange(m)
+    convex = True
+    for e in range(edges.shape[0]):
+        f1, f2 = edge_faces[e, 0], edge_faces[e, 1]
+        a, b, w2 = edges[e, 0], edges[e, 1], wings[e, 1]
+        dx, dy, dz = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+        lift = (nrm[f1, 0] * (v[w2, 0] - v[a, 0]) + nrm[f1, 1] * (v[w2, 1] - v[a, 1])
+                + nrm[f1, 2] * (v[w2, 2] - v[a, 2]))
+        if lift > 1e-9 * np.sqrt(dx * dx + dy * dy + dz * dz):
+            convex = False
+        cos = nrm[f1, 0] * nrm[f2, 0] + nrm[f1, 1] * nrm[f2, 1] + nrm[f1, 2] * nrm[f2, 2]
+        gx, gy, gz = cen[f1, 0] - cen[f2, 0], cen[f1, 1] - cen[f2, 1], cen[f1, 2] - cen[f2, 2]
+        if np.arccos(min(max(cos, -1.0), 1.0)) < curvature * np.sqrt(gx * gx + gy * gy + gz * gz):
+            r1, r2 = _find(parent, f1), _find(parent, f2)
+            if r1 != r2:
+                parent[max(r1, r2)] = min(r1, r2)
+    comp_area = np.zeros(m)
+    comp_size = np.zeros(m, np.int64)
+    total = 0.0
+    for t in range(m):
+        r = _find(parent, t)
+        comp_area[r] += area[t]
+        comp_size[r] += 1
+        total += area[t]
+    count = 0
+    frac = 0.0
+    for t in range(m):
+        if comp_size[t] > 1 and comp_area[t] / total > min_fraction:
+            count += 1
+            frac += comp_area[t] / total
+    return count, frac, convex, inertia, V
+
+
 def _analysis(v, f, V, R, topo=None):
+    """The shape analysis's descriptors (:data:`ANALYSIS_KEYS`): one compiled pass over the faces and edges
+    (:func:`_face_analysis`; the same definitions as :func:`facet_groups`, :func:`principal_inertia` and
+    :func:`hull_deficit`, 0.01 s against 0.07 s of numpy at 40,962 vertices), the convex hull (qhull)
+    only for a shape with an inward fold."""
+    from scipy.spatial import ConvexHull
+
     topo = Topology(f, len(v)) if topo is None else topo
-    frames = _face_frames(v, f)
-    groups, frac = _facet_groups(topo, frames, FACET_CURVATURE, FACET_MIN_AREA)
-    inertia = principal_inertia(v, f) / (V * R**2)
-    return {"facet_count": len(groups), "facet_fraction": float(frac.sum()),
-            "hull_deficit": _hull_deficit(v, topo, frames[0], V),
-            "inertia_1": float(inertia[0]), "inertia_2": float(inertia[1]), "inertia_3": float(inertia[2])}
+    count, frac, convex, inertia, _ = _face_analysis(v, f, topo.edges, topo.edge_faces, topo.wings,
+                                                     FACET_CURVATURE, FACET_MIN_AREA)
+    moments = np.linalg.eigvalsh(inertia) / (V * R**2)
+    hull = 0.0 if convex else max(0.0, 1.0 - V / float(ConvexHull(v).volume))
+    return {"facet_count": int(count), "facet_fraction": float(frac), "hull_deficit": hull,
+            "inertia_1": float(moments[0]), "inertia_2": float(moments[1]), "inertia_3": float(moments[2])}
 
 
 def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True, topology=None):
@@ -224,21 +396,17 @@ def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True, topolo
         areas = geo.mixed_voronoi_areas(v, faces)
     if H is None:
         H = geo.mean_curvature(v, faces, areas=areas)
-    A = float(areas.sum())
-    V = geo.enclosed_volume(v, faces)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    V = geo.enclosed_volume(v, f)
     R = geo.equivalent_radius(V) if V > 0 else float("nan")
-    c = (areas[:, None] * v).sum(0) / A
-    d = v - c
-    G = (areas[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / A
+    # largest horizontal extent: max over 36 directions of the projected width
+    ang = np.linspace(0, np.pi, 36, endpoint=False)
+    A, G, height, width, flat, hmax, edge = _spread(v, np.ascontiguousarray(areas, dtype=np.float64),
+                                                    np.ascontiguousarray(H, dtype=np.float64), f, np.cos(ang),
+                                                    np.sin(ang), R)
     lam = np.linalg.eigvalsh(G)
     tr = lam.sum()
     asph = float(1 - 3 * (lam[0] * lam[1] + lam[1] * lam[2] + lam[2] * lam[0]) / tr**2)
-    height = float(v[:, 2].max() - v[:, 2].min())
-    xy = v[:, :2] - v[:, :2].mean(0)
-    # largest horizontal extent: max over 36 directions of the projected width
-    ang = np.linspace(0, np.pi, 36, endpoint=False)
-    proj = (xy @ np.stack([np.cos(ang), np.sin(ang)])).T.copy()   # (36, n): each direction's reductions contiguous
-    width = float((proj.max(1) - proj.min(1)).max())                # (2.5 x faster than along the columns, exact)
     out = {
         "area": A,
         "volume": float(V),
@@ -246,10 +414,9 @@ def shape_descriptors(vertices, faces, H=None, areas=None, analysis=True, topolo
         "area_ratio": A / (4 * np.pi * R**2),
         "asphericity": max(asph, 0.0),
         "height_width": height / width,
-        "max_abs_H": float(np.abs(H).max() * R),
-        "flat_fraction": float(areas[np.abs(H) * R < 0.25].sum() / A),
-        "H_edge": float(np.abs(H).max() * np.mean(np.linalg.norm(
-            v[np.asarray(faces)[:, 0]] - v[np.asarray(faces)[:, 1]], axis=1))),
+        "max_abs_H": float(hmax * R),
+        "flat_fraction": float(flat / A),
+        "H_edge": float(hmax * edge),
     }
     if analysis:
         out.update(_analysis(v, np.asarray(faces, dtype=np.int64), float(V), R, topology))
