@@ -63,7 +63,7 @@ one, and the ratio against a baseline measured in the same run:
   scripts/linalg_bench.py), interleaved in one process: time ratio, energy and lambda_min differences.
 - ``c2f_vs_evolver``: the scaling case's coarse-to-fine process (from 642) and Surface Evolver's
   coarse-to-fine + hessian_seek at 40,962 and 163,842 vertices in alternating pairs
-  (min(3, --repeat) each): medians, and the median of the pairwise ratios (the machine's speed
+  (min(5, --repeat) and min(3, --repeat)): medians, and the median of the pairwise ratios (the machine's speed
   drifts by tens of per cent over minutes, so one run of each is not a ratio).  Target 0.15.
 - ``render``: ``relax.viz.render.render_field`` of H on the 2,562-vertex template in fresh
   processes: the first picture of each (pyvista import, plotter, GL context; target <= 2 s) and
@@ -923,7 +923,8 @@ def case_c2f_vs_evolver(repeat):
 
     if not evolver_available():
         raise SystemExit("c2f_vs_evolver needs Surface Evolver (apt-get install evolver-nox)")
-    pairs = max(1, min(repeat, 3))
+    # five pairs where a pair takes seconds, three where Evolver's run takes minutes
+    pairs_at = {40962: max(1, min(repeat, 5)), 163842: max(1, min(repeat, 3))}
     t = make_template("icosahedron", n_vertices=642)
     v, f = np.array(t.mesh.vertices), np.array(t.mesh.faces)
     out = {}
@@ -932,7 +933,7 @@ def case_c2f_vs_evolver(repeat):
         for n in (40962, 163842):
             k = _refinements_to(n)
             ours, evo, peak, status = [], [], [], []
-            for i in range(pairs):
+            for i in range(pairs_at[n]):
                 wall, rss, summ = _scaling_run(Path(tmp) / f"c2f_{n}_{i}", n, 0.0, start=642)
                 ours.append(wall)
                 peak.append(rss)
