@@ -392,3 +392,23 @@ def test_coarse_to_fine_makes_the_fine_metric_ahead_and_the_fine_run_is_the_same
     assert ahead.status == own.status == "minimum"
     assert np.array_equal(ahead.x, own.x) and ahead.nit == own.nit
     assert ahead.stability["lambda_min"] == own.stability["lambda_min"]
+
+
+def test_the_iteration_cap_of_a_mesh_bound_run_is_its_budget():
+    """At max_iter a run is ``iteration_cap``, unless its upkeeps and refinements came more often than one per
+    L-BFGS memory: then the mesh is what kept it from converging, ``under_resolved`` with its H_edge and budget."""
+    from relax.optimize.relaxation import Relaxation
+
+    t = make_template("sphere", n_vertices=642)
+    v, f, d, dv = t.arrays()
+    res = relax_droplet(v, f, d, dv, Parameters(1.0, 0.5, 0.0, 0.0), RelaxOptions(max_iter=2))
+    assert res.status == "iteration_cap" and "max_iter = 2" in res.message
+    run = Relaxation(d, Parameters(1.0, 0.5, 0.0, 0.0), RelaxOptions(max_iter=24, memory=12))
+    run.start(v, f, dv)
+    run.ctl.nit = 24
+    run.upkeeps = [{"iteration": 5}]
+    assert run._at_iteration_cap(1.0).kind == "iteration_cap"          # one event in 24: below one per 12
+    run.upkeeps.append({"iteration": 9})
+    run.refinements = [{"iteration": 0}]                                 # the start's refinement does not count
+    ev = run._at_iteration_cap(1.0)
+    assert ev.kind == "budget_spent" and "one every 12.0 iterations" in ev.message and "H_edge" in ev.message

@@ -813,6 +813,24 @@ class Relaxation:
                     f"one every {self.ctl.nit / len(self.upkeeps):.1f} iterations")
         return None
 
+    def _at_iteration_cap(self, fd):
+        """The event at ``max_iter``: ``iteration_cap``, or ``budget_spent`` (``under_resolved``) when the mesh is
+        what kept the run from converging, i.e. its upkeeps and refinements came more often than one per
+        L-BFGS memory (each starts a new segment, and the memory anew): the shape outran its mesh, and the
+        iterations were spent following it (a spiking rim at r 40 took an upkeep or a refinement every 5.4
+        iterations, and ran into max_iter or the upkeep budget by rounding)."""
+        o, nit = self.opt, self.ctl.nit
+        events = len(self.upkeeps) + sum(1 for r in self.refinements if r["iteration"] > 0)
+        if events and events * o.memory >= nit:
+            P = self.physical()
+            h = self.resolution(P, cores=False)[0] if P is not None else float("nan")
+            return Event("budget_spent", f"reached the budget of max_iter = {o.max_iter} iterations following the "
+                                         f"shape with its mesh: {len(self.upkeeps)} upkeeps and {events - len(self.upkeeps)} "
+                                         f"refinements, one every {nit / events:.1f} iterations (an L-BFGS memory "
+                                         f"is {o.memory}): it cannot follow the shape (H_edge {h:.3g}, force density "
+                                         f"{fd:.3g})")
+        return Event("iteration_cap", f"reached max_iter = {o.max_iter} (force density {fd:.3g})")
+
     def unproductive_mesh_events(self):
         """How many mesh events (upkeeps, and refinements during the run) brought no progress: the energy at
         the next one (for the last one, now) is not below the energy at which this one was needed (by more than
@@ -1256,7 +1274,7 @@ class Relaxation:
                 return None
             return self.at_stationary_point()
         if ctl.nit >= o.max_iter:
-            return Event("iteration_cap", f"reached max_iter = {o.max_iter} (force density {fd:.3g})")
+            return self._at_iteration_cap(fd)
         if ctl.nit - ctl.last_check >= o.check_every:
             ev = self.check_shape()
             if ev is not None and ev.terminal:
