@@ -23,8 +23,8 @@ import scipy.sparse.linalg as spl
 
 from .sparse import ldl_solve, sorted_diagonal_first
 
-__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "side_threads_allowed", "side_by_side", "side_after",
-           "natural_superlu", "ldl_arrays"]
+__all__ = ["SPDFactor", "spd_factor_pair", "side_executor", "side_threads_allowed", "side_threads_here",
+           "side_by_side", "side_after", "natural_superlu", "ldl_arrays"]
 
 _side = None
 _side_lock = threading.Lock()
@@ -45,6 +45,13 @@ def side_threads_allowed():
     """Whether this process may put work on a side thread: numba allows it two threads or more (a sweep
     worker, held to one, never does; its rows then do not depend on the side threads)."""
     return numba.get_num_threads() >= 2
+
+
+def side_threads_here():
+    """Whether the calling thread may hand work to the side threads and wait for it: the process may use
+    them (:func:`side_threads_allowed`) and this is its main thread (work already on a side thread never
+    waits for the side threads: with two of them, two such waits could block each other)."""
+    return side_threads_allowed() and threading.current_thread() is threading.main_thread()
 
 
 def side_by_side(main, side):
@@ -193,8 +200,7 @@ class SPDFactor:
             return B
         r = B.shape[1]
         h = min(r, 4 * ((r + 7) // 8))        # the first part: about half, in whole fours
-        if (h < r and B.shape[0] * r >= SPLIT_MIN and side_threads_allowed()
-                and threading.current_thread() is threading.main_thread()):
+        if h < r and B.shape[0] * r >= SPLIT_MIN and side_threads_here():
             side_by_side(lambda: _sweep(self._ldl, B, 0, h), lambda: _sweep(self._ldl, B, h, r))
         else:
             _sweep(self._ldl, B, 0, r)

@@ -46,7 +46,7 @@ import scipy.sparse as sp
 from ..energy.volume import volume_and_gradient
 from ..mesh import geometry as geo
 from ..mesh.base import unique_edges
-from ..linalg.factor import SPDFactor, side_executor, side_threads_allowed, spd_factor_pair
+from ..linalg.factor import SPDFactor, side_executor, side_threads_here, spd_factor_pair
 from ..linalg.ordering import nested_dissection_order
 
 __all__ = ["BendingMetric", "constraint_basis"]
@@ -189,7 +189,7 @@ class BendingMetric:
             A1 = (Lf + self.alphas[0] * Mf).tocsc()
             A2 = None if same else (Lf + self.alphas[1] * Mf).tocsc()
             keep = fr if not fr.all() else None
-            if background and side_threads_allowed() and threading.current_thread() is threading.main_thread():
+            if background and side_threads_here():
                 # the elimination order too, then the factors (the second one beside the first)
                 self._order_made = threading.Event()
                 self._pending = side_executor().submit(self._order_and_factors, X, f, keep, order, A1, A2)

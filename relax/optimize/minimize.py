@@ -533,14 +533,12 @@ def _metric_ahead(vertices, faces, defect_vertices, defects, params, options):
     normals, the wall and the stretching of ``params``), its order and factorisation started on the side
     threads; None where the process may not use them (a sweep worker), off the main thread, or when the
     start will be refined first (its mesh is then another: :meth:`Relaxation.resolves`)."""
-    import threading
-
-    from ..linalg.factor import side_threads_allowed
+    from ..linalg.factor import side_threads_here
     from ..mesh import geometry as geo
     from .metric import BendingMetric
     from .objective import uses_stress
 
-    if not (side_threads_allowed() and threading.current_thread() is threading.main_thread()):
+    if not side_threads_here():
         return None
     if options.refine:
         probe = Relaxation(defects, params, options)

@@ -32,12 +32,10 @@ Each eigenvector's dominant spherical-harmonic degree about the centroid
 """
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import scipy.linalg as sla
 
-from ..linalg.factor import side_executor, side_threads_allowed
+from ..linalg.factor import side_executor, side_threads_here
 
 __all__ = ["lowest_eigenpairs", "real_harmonics", "harmonic_basis", "harmonic_degrees", "certificate"]
 
@@ -415,7 +413,7 @@ def certificate(vertices, hessop, metric, k=8, margin=1e-6, tol=1e-4, maxiter=60
     # record does not depend on the thread count
     with one_blas_thread():
         ahead = None
-        if side_threads_allowed() and threading.current_thread() is threading.main_thread():
+        if side_threads_here():
             # the fit's basis (0.05-0.1 s at 40,962 vertices, mostly outside the GIL) beside the eigensolver,
             # whose sweeps are one thread's
             ahead = side_executor().submit(harmonic_basis, np.array(vertices, dtype=np.float64),
